@@ -1,0 +1,74 @@
+"""The ``trackaccel`` command. Thin wrappers over the library; one module per command.
+
+Commands are loaded lazily from :data:`COMMANDS` so ``trackaccel --help`` stays fast. Every
+:class:`~trackaccel.errors.TrackaccelError` becomes one line on stderr and exit status 2; no
+traceback reaches the user (set ``TRACKACCEL_DEBUG=1`` to see one).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import sys
+
+import click
+
+from trackaccel import __version__
+from trackaccel.errors import TrackaccelError
+
+#: command name -> "module:attribute". Add a line here for a new command; never rename one.
+COMMANDS: dict[str, str] = {
+    # signal chain
+    "ingest": "trackaccel.cli.ingest:ingest",
+    "calibrate": "trackaccel.cli.calibrate:calibrate",
+    "process": "trackaccel.cli.process:process",
+    # COMMANDS-ANCHOR (add new commands above this line)
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        target = COMMANDS.get(name)
+        if target is None:
+            return None
+        mod, attr = target.split(":")
+        return getattr(importlib.import_module(mod), attr)
+
+    def invoke(self, ctx: click.Context):  # noqa: D401 - click API
+        try:
+            return super().invoke(ctx)
+        except TrackaccelError as err:
+            if os.environ.get("TRACKACCEL_DEBUG"):
+                raise
+            click.echo(f"trackaccel: error: {err}", err=True)
+            ctx.exit(err.exit_code)
+        except KeyboardInterrupt:
+            click.echo("trackaccel: interrupted", err=True)
+            ctx.exit(130)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="trackaccel")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-vv for debug).")
+def main(verbose: int) -> None:
+    """Railway track accelerometer records to displacement, damping, ballast stiffness and
+    settlement.
+
+    \b
+    A typical session:
+      trackaccel ingest raw/records/*.txt --out store/      # text/.mat/CSV -> Parquet
+      trackaccel calibrate raw/records/R85_tone.txt --json  # factor from the 1 V RMS tone
+      trackaccel process store/R97.parquet --calibration cal.json --plot r97.png
+
+    Every command that prints results takes --json. Errors are one line on stderr with a
+    non-zero exit status.
+    """
+    level = logging.WARNING - 10 * verbose
+    logging.basicConfig(level=max(level, logging.DEBUG), stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("trackaccel").setLevel(max(level, logging.DEBUG))

@@ -1,0 +1,62 @@
+"""One exception family for trackaccel.
+
+Every message is a single line that names the input (file, and line or field where known) and
+what is wrong, so the command line can print it as it is and exit non-zero without a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class TrackaccelError(Exception):
+    """Base of every error trackaccel raises on purpose. ``str(err)`` is one line."""
+
+    exit_code = 2
+
+
+class InputError(TrackaccelError):
+    """A file or table that cannot be read or fails validation.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        The file (or table name) at fault.
+    problem : str
+        What is wrong, in words a user can act on.
+    line : int, optional
+        1-based line (or row) number.
+    field : str, optional
+        Column, key or field name.
+    """
+
+    def __init__(
+        self,
+        source: str | os.PathLike[str],
+        problem: str,
+        *,
+        line: int | None = None,
+        field: str | None = None,
+    ) -> None:
+        self.source = os.fspath(source)
+        self.problem = problem
+        self.line = line
+        self.field = field
+        where = self.source
+        if line is not None:
+            where += f":{line}"
+        if field is not None:
+            where += f": field '{field}'"
+        super().__init__(f"{where}: {problem}".replace("\n", " "))
+
+
+class ParameterError(TrackaccelError, ValueError):
+    """An argument or parameter value out of its allowed range or set."""
+
+
+class QualityError(TrackaccelError):
+    """A record that was read but fails a quality check (tone missing, clipped, no free vibration)."""
+
+
+class ModelError(TrackaccelError):
+    """The simulation could not be set up or did not converge."""
