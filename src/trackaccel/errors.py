@@ -49,6 +49,15 @@ class InputError(TrackaccelError):
             where += f": field '{field}'"
         super().__init__(f"{where}: {problem}".replace("\n", " "))
 
+    def __reduce__(self):
+        # Picklable (process pools and Dask send errors between processes): rebuild from the
+        # constructor's arguments, not from ``args`` (which holds only the formatted message).
+        return (_rebuild_input_error, (type(self), self.source, self.problem, self.line, self.field))
+
+
+def _rebuild_input_error(cls, source, problem, line, field):
+    return cls(source, problem, line=line, field=field)
+
 
 class ParameterError(TrackaccelError, ValueError):
     """An argument or parameter value out of its allowed range or set."""
