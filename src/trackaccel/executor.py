@@ -1,0 +1,374 @@
+"""One interface for independent work: a local process pool, serial, or Dask distributed.
+
+Records in a batch, runs in a model sweep and evaluations in a fit are independent pieces of
+work. They all go through :func:`get_executor`, which returns an :class:`Executor` whose
+:meth:`Executor.map` keeps input order, shows a progress bar on stderr, and either propagates the
+first failure or, with ``return_exceptions=True``, returns a :class:`Failure` in place of each item
+that raised, so a batch can carry on past a bad file and report it.
+
+Which executor ran the work never changes the numbers: the same pure function is called with the
+same argument in every case (tested in ``tests/test_executor.py``).
+
+Executors
+---------
+``"local"`` (default)
+    :class:`concurrent.futures.ProcessPoolExecutor` with ``workers`` processes (default: the
+    number of CPUs, ``os.cpu_count()``; 2 on the project's reference machine).
+``"serial"``
+    Runs in the calling process, one item after the other. For debugging and tiny jobs.
+``"dask-local"``
+    Starts a :class:`dask.distributed.LocalCluster` (``workers`` single-threaded worker
+    processes; ``processes=False`` gives threads in this process) and closes it on exit.
+``"dask://HOST:PORT"`` (or ``"tcp://HOST:PORT"``)
+    Connects a :class:`dask.distributed.Client` to an existing scheduler; the cluster is left
+    running on exit, only the client is closed.
+
+Functions sent to ``local`` or Dask executors must be picklable (module-level functions, or
+:func:`functools.partial` of them).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from trackaccel.errors import ParameterError
+
+log = logging.getLogger("trackaccel")
+
+#: Executor specs accepted by :func:`get_executor` (besides ``dask://HOST:PORT``).
+SPECS = ("local", "serial", "dask-local")
+
+
+@dataclass(frozen=True)
+class Failure:
+    """The failure of one item of a :meth:`Executor.map` with ``return_exceptions=True``.
+
+    Attributes
+    ----------
+    index : int
+        Position of the item in the input.
+    error : BaseException
+        The exception the function raised for that item.
+    """
+
+    index: int
+    error: BaseException
+
+    @property
+    def message(self) -> str:
+        """One line: the error's own message (for a TrackaccelError it names the input)."""
+        text = str(self.error).replace("\n", " ").strip()
+        return text or type(self.error).__name__
+
+    @property
+    def kind(self) -> str:
+        """The exception class name, e.g. ``"InputError"``."""
+        return type(self.error).__name__
+
+    def __bool__(self) -> bool:  # a failure is falsy, so ``[r for r in out if r]`` drops them
+        return False
+
+
+def is_failure(obj: Any) -> bool:
+    """True when ``obj`` is a :class:`Failure` returned by ``map(..., return_exceptions=True)``."""
+    return isinstance(obj, Failure)
+
+
+def _progress_bar(total: int, desc: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False, disable=not sys.stderr.isatty())
+
+
+def _default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+class Executor:
+    """Base class: run a function over independent items. Use :func:`get_executor` to make one.
+
+    Attributes
+    ----------
+    spec : str
+        The spec string that made this executor (``"local"``, ``"serial"``, ``"dask-local"``,
+        ``"dask://HOST:PORT"``).
+    workers : int
+        Number of parallel workers (1 for serial; for a remote Dask cluster, its worker count when
+        known).
+    """
+
+    spec: str = ""
+    workers: int = 1
+
+    def map(
+        self,
+        fn: Callable[[Any], Any],
+        items: Iterable[Any],
+        *,
+        desc: str = "",
+        return_exceptions: bool = False,
+    ) -> list[Any]:
+        """Apply ``fn`` to every item, in parallel where the executor allows; keep input order.
+
+        Parameters
+        ----------
+        fn : callable
+            A pure function of one argument (picklable for process and Dask executors).
+        items : iterable
+            The arguments.
+        desc : str
+            Label of the progress bar (shown on stderr when it is a terminal).
+        return_exceptions : bool
+            False (default): the first exception raised by ``fn`` (in input order of the failing
+            items) propagates, after the remaining work is cancelled. True: each failing item's
+            result is a :class:`Failure` with its index and exception, and the rest go on.
+
+        Returns
+        -------
+        list
+            ``[fn(item) for item in items]``, in input order.
+        """
+        items = list(items)
+        if not items:
+            return []
+        return self._map(fn, items, desc or "work", return_exceptions)
+
+    def _map(self, fn, items, desc, return_exceptions):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release workers (idempotent)."""
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-serialisable description (for provenance)."""
+        return {"spec": self.spec, "workers": self.workers}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(spec={self.spec!r}, workers={self.workers})"
+
+
+class SerialExecutor(Executor):
+    """Runs every item in the calling process, in order."""
+
+    def __init__(self) -> None:
+        self.spec = "serial"
+        self.workers = 1
+
+    def _map(self, fn, items, desc, return_exceptions):
+        out: list[Any] = []
+        with _progress_bar(len(items), desc) as bar:
+            for i, item in enumerate(items):
+                try:
+                    out.append(fn(item))
+                except Exception as err:
+                    if not return_exceptions:
+                        raise
+                    out.append(Failure(i, err))
+                bar.update(1)
+        return out
+
+
+class LocalPoolExecutor(Executor):
+    """A :class:`concurrent.futures.ProcessPoolExecutor`, started on first use."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.spec = "local"
+        self.workers = int(workers) if workers else _default_workers()
+        self._pool = None
+
+    def _get_pool(self):
+        if self._pool is None:
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        return self._pool
+
+    def _map(self, fn, items, desc, return_exceptions):
+        from concurrent.futures import as_completed
+
+        pool = self._get_pool()
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        results: list[Any] = [None] * len(items)
+        errors: dict[int, BaseException] = {}
+        with _progress_bar(len(items), desc) as bar:
+            for fut in as_completed(futures):
+                i = futures[fut]
+                err = fut.exception()
+                if err is None:
+                    results[i] = fut.result()
+                else:
+                    errors[i] = err
+                    if not return_exceptions:
+                        for other in futures:
+                            other.cancel()
+                        break
+                bar.update(1)
+        if errors and not return_exceptions:
+            raise errors[min(errors)]
+        for i, err in errors.items():
+            results[i] = Failure(i, err)
+        return results
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor(Executor):
+    """A :class:`dask.distributed.Client`: on a LocalCluster it owns, or on an existing scheduler.
+
+    Parameters
+    ----------
+    address : str or None
+        ``tcp://HOST:PORT`` of a running scheduler, or None to start a LocalCluster.
+    workers : int, optional
+        LocalCluster worker count (default ``os.cpu_count()``).
+    processes : bool
+        LocalCluster workers as processes (True, default) or threads in this process (False).
+    timeout : str
+        How long to wait for a remote scheduler, as Dask reads it (``"10s"``).
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        workers: int | None = None,
+        processes: bool = True,
+        timeout: str = "10s",
+    ) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as err:  # pragma: no cover - dask[distributed] is a dependency
+            raise ParameterError(f"executor needs dask.distributed, which cannot be imported: {err}") from None
+        self._cluster = None
+        if address is None:
+            self.spec = "dask-local"
+            self.workers = int(workers) if workers else _default_workers()
+            self._cluster = LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=processes,
+                dashboard_address="127.0.0.1:0",  # random free port: never collides with 8787
+                silence_logs=logging.CRITICAL,  # a failing item is reported by map, not logged twice
+            )
+            self._client = Client(self._cluster)
+        else:
+            self.spec = "dask://" + address.split("://", 1)[-1]
+            try:
+                self._client = Client(address, timeout=timeout)
+            except (OSError, TimeoutError) as err:
+                raise ParameterError(f"executor {self.spec}: cannot connect to the Dask scheduler: {err}") from None
+            n = len(self._client.scheduler_info().get("workers", {}))
+            self.workers = n or 1
+        log.info("dask executor %s (%d workers): %s", self.spec, self.workers, self._client)
+
+    @property
+    def client(self):
+        """The underlying :class:`dask.distributed.Client`."""
+        return self._client
+
+    def _map(self, fn, items, desc, return_exceptions):
+        from distributed import as_completed
+
+        # pure=False: every call runs (no deduplication of equal arguments across calls).
+        futures = self._client.map(fn, items, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(items)
+        errors: dict[int, BaseException] = {}
+        try:
+            with _progress_bar(len(items), desc) as bar:
+                for fut in as_completed(futures):
+                    i = index[fut.key]
+                    if fut.status == "error":
+                        errors[i] = fut.exception()
+                        if not return_exceptions:
+                            break
+                    elif fut.status == "cancelled":
+                        errors[i] = RuntimeError(f"item {i} was cancelled by the Dask cluster")
+                        if not return_exceptions:
+                            break
+                    else:
+                        results[i] = fut.result()
+                    bar.update(1)
+        finally:
+            if errors and not return_exceptions:
+                self._client.cancel(futures)
+        if errors and not return_exceptions:
+            raise errors[min(errors)]
+        for i, err in errors.items():
+            results[i] = Failure(i, err)
+        return results
+
+    def describe(self) -> dict[str, Any]:
+        return {"spec": self.spec, "workers": self.workers}
+
+    def close(self) -> None:
+        client, cluster = self._client, self._cluster
+        self._client = self._cluster = None
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def get_executor(spec: str | Executor | None = None, *, workers: int | None = None, processes: bool = True) -> Executor:
+    """Make the executor named by ``spec``.
+
+    Parameters
+    ----------
+    spec : str, Executor or None
+        ``"local"`` (default when None), ``"serial"``, ``"dask-local"``, or ``"dask://HOST:PORT"``
+        (``"tcp://HOST:PORT"`` is accepted too). An :class:`Executor` is returned as it is.
+    workers : int, optional
+        Parallel workers for ``local`` and ``dask-local`` (default ``os.cpu_count()``).
+    processes : bool
+        For ``dask-local`` only: worker processes (True) or threads in this process (False).
+
+    Returns
+    -------
+    Executor
+        Use it as a context manager so workers are released::
+
+            with get_executor("dask-local") as ex:
+                out = ex.map(fn, items, desc="records")
+
+    Raises
+    ------
+    ParameterError
+        Unknown spec, bad worker count, or an unreachable scheduler.
+    """
+    if isinstance(spec, Executor):
+        return spec
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ParameterError(f"executor workers must be a positive integer, got {workers!r}")
+    s = (spec or "local").strip()
+    if s == "local":
+        return LocalPoolExecutor(workers)
+    if s == "serial":
+        return SerialExecutor()
+    if s == "dask-local":
+        return DaskExecutor(None, workers=workers, processes=processes)
+    for prefix in ("dask://", "tcp://"):
+        if s.startswith(prefix):
+            hostport = s[len(prefix):]
+            host, _, port = hostport.rpartition(":")
+            if not host or not port.isdigit():
+                raise ParameterError(f"executor {s!r}: expected dask://HOST:PORT, e.g. dask://127.0.0.1:8786")
+            return DaskExecutor(f"tcp://{host}:{port}")
+    raise ParameterError(
+        f"unknown executor {spec!r}: use one of {', '.join(SPECS)} or dask://HOST:PORT"
+    )

@@ -1,0 +1,134 @@
+"""The executor interface: same numbers whichever executor ran the work, order kept, failures
+reported per item, clean shutdown. A real Dask LocalCluster is started (small, in-process
+threads) so the Dask path is exercised end to end, including connecting by address."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from trackaccel.errors import InputError, ParameterError
+from trackaccel.executor import DaskExecutor, Failure, LocalPoolExecutor, get_executor, is_failure
+from trackaccel.record import Record
+
+
+def _laplacian(n: int) -> np.ndarray:
+    """The n x n second-difference matrix (2 on the diagonal, -1 beside it)."""
+    return 2.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1)
+
+
+def _analytic_eigs(n: int) -> np.ndarray:
+    # Eigenvalues of the second-difference matrix: 2 - 2 cos(k pi / (n + 1)), k = 1..n.
+    k = np.arange(1, n + 1)
+    return np.sort(2.0 - 2.0 * np.cos(k * np.pi / (n + 1)))
+
+
+SIZES = [3, 17, 5, 40, 2, 11, 29, 8]  # uneven sizes, so items finish out of order
+
+
+@pytest.fixture(scope="module")
+def dask_threads():
+    ex = get_executor("dask-local", workers=2, processes=False)
+    yield ex
+    ex.close()
+
+
+def _all_executors(dask_threads):
+    return [get_executor("serial"), get_executor("local", workers=2), dask_threads]
+
+
+def test_same_numbers_every_executor_and_analytic(dask_threads):
+    mats = [_laplacian(n) for n in SIZES]
+    outs = {}
+    for ex in _all_executors(dask_threads):
+        outs[ex.spec] = ex.map(np.linalg.eigvalsh, mats, desc="eig")
+        if ex is not dask_threads:
+            ex.close()
+    ref = outs["serial"]
+    for spec, out in outs.items():
+        assert len(out) == len(SIZES), spec
+        for n, got, want in zip(SIZES, out, ref, strict=True):
+            assert got.shape == (n,), spec  # input order kept
+            np.testing.assert_array_equal(got, want)  # bit-identical, not merely close
+    # and the numbers are right: LAPACK's symmetric eigensolver is backward stable, so the error
+    # is a few ulps of the norm (||A|| <= 4): 1e-12 leaves ample margin yet fails for any real bug.
+    for n, got in zip(SIZES, ref, strict=True):
+        np.testing.assert_allclose(got, _analytic_eigs(n), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("spec", ["serial", "local", "dask"])
+def test_return_exceptions_keeps_going(spec, dask_threads):
+    ex = dask_threads if spec == "dask" else get_executor(spec, workers=2)
+    out = ex.map(float, ["1.5", "x", "3", "", "-2"], return_exceptions=True)
+    assert [o for o in out if not is_failure(o)] == [1.5, 3.0, -2.0]
+    fails = [o for o in out if is_failure(o)]
+    assert [f.index for f in fails] == [1, 3]
+    assert all(isinstance(f.error, ValueError) and f.kind == "ValueError" for f in fails)
+    assert "'x'" in fails[0].message
+    assert not fails[0]  # a Failure is falsy
+    with pytest.raises(ValueError, match="'x'"):
+        ex.map(float, ["1.5", "x", "3"])
+    if ex is not dask_threads:
+        ex.close()
+
+
+@pytest.mark.parametrize("spec", ["local", "dask"])
+def test_project_errors_cross_process_boundaries(spec, dask_threads):
+    """An InputError raised in a worker arrives whole (source, line, message), not as a pickling
+    error, so a batch can name the bad file."""
+    ex = dask_threads if spec == "dask" else get_executor(spec, workers=2)
+    make = functools.partial(Record, fs=32000.0)
+    out = ex.map(make, [np.ones(4), np.array([1.0, np.nan]), np.zeros(3)], return_exceptions=True)
+    assert isinstance(out[0], Record) and out[0].n == 4 and out[2].n == 3
+    assert isinstance(out[1], Failure) and isinstance(out[1].error, InputError)
+    assert out[1].error.source == "<record>"
+    assert "NaN or infinite" in out[1].message
+    if ex is not dask_threads:
+        ex.close()
+
+
+def test_connect_to_running_scheduler_by_address():
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", dashboard_address="127.0.0.1:0"
+    ) as cluster:
+        address = cluster.scheduler_address  # tcp://127.0.0.1:PORT
+        with get_executor("dask://" + address.split("://", 1)[1]) as ex:
+            assert isinstance(ex, DaskExecutor)
+            assert ex.workers == 1
+            out = ex.map(np.linalg.eigvalsh, [_laplacian(n) for n in (4, 9)])
+        np.testing.assert_allclose(out[1], _analytic_eigs(9), rtol=0, atol=1e-12)
+        # closing the executor closed our client only: the cluster still serves a new client
+        with get_executor(address) as again:
+            assert again.map(float, ["2"]) == [2.0]
+
+
+def test_context_manager_releases_pool():
+    with get_executor("local", workers=1) as ex:
+        assert isinstance(ex, LocalPoolExecutor)
+        assert ex.map(abs, [-1, 2, -3]) == [1, 2, 3]
+        assert ex._pool is not None
+    assert ex._pool is None
+    assert get_executor("serial").map(abs, []) == []
+
+
+@pytest.mark.parametrize(
+    ("spec", "workers", "match"),
+    [
+        ("threads", None, "unknown executor 'threads'.*local, serial, dask-local"),
+        ("dask://nohostport", None, "dask://HOST:PORT"),
+        ("local", 0, "positive integer"),
+        ("local", 1.5, "positive integer"),
+    ],
+)
+def test_bad_spec_is_a_parameter_error(spec, workers, match):
+    with pytest.raises(ParameterError, match=match):
+        get_executor(spec, workers=workers)
+
+
+def test_unreachable_scheduler_is_one_line_error():
+    with pytest.raises(ParameterError, match="cannot connect"):
+        DaskExecutor("tcp://127.0.0.1:9", timeout="1s")
