@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "ingest": "trackaccel.cli.ingest:ingest",
     "calibrate": "trackaccel.cli.calibrate:calibrate",
     "process": "trackaccel.cli.process:process",
+    "damping": "trackaccel.cli.damping:damping",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 

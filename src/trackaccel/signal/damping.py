@@ -28,6 +28,7 @@ with Applications*, section on logarithmic decrement.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ __all__ = [
     "PeakSeries",
     "SeriesDecrement",
     "analyse_damping",
+    "analyse_record",
     "damping_from_peaks",
     "damping_ratio",
     "equivalent_damping_constant",
@@ -675,7 +677,7 @@ def _extremes_fast(a: np.ndarray, baseline: float, threshold: float) -> list[tup
     starts = np.concatenate(([0], change))
     ends = np.concatenate((change, [nz.size]))
     out: list[tuple[int, int]] = []
-    for k, (b, e) in enumerate(zip(starts, ends, strict=True)):
+    for k, b in enumerate(starts):
         lo = nz[b]
         # a lobe extends until the next lobe of the other sign begins
         hi = nz[ends[k]] if k + 1 < starts.size else y.size
@@ -1210,3 +1212,38 @@ def analyse_damping(
         "params": params,
     }
     return DampingResult(**_with_constant(kw, k, m))
+
+
+def analyse_record(record: Any, **kw: Any) -> DampingResult:
+    """:func:`analyse_damping` on a :class:`~trackaccel.record.Record` (thin wrapper).
+
+    Errors name the record's source file; the result's ``params`` also hold the record's
+    source, units, sample rate and processing history, so the estimate carries its provenance.
+
+    Parameters
+    ----------
+    record : Record
+        The record (volts or m/s^2; the decrement does not depend on the unit).
+    **kw
+        Passed to :func:`analyse_damping` (``start``, ``end`` [s from the record's first sample],
+        ``n_cycles``, ``k`` [N/m], ``m`` [kg], ...).
+
+    Returns
+    -------
+    DampingResult
+    """
+    src = record.meta.source or "<record>"
+    try:
+        res = analyse_damping(record.samples, record.fs, **kw)
+    except QualityError as err:
+        raise QualityError(f"{src}: {err}") from None
+    except ParameterError as err:
+        raise ParameterError(f"{src}: {err}") from None
+    params = {
+        **res.params,
+        "source": src,
+        "units": record.units,
+        "t0_s": record.t0,
+        "history": record.history_dicts(),
+    }
+    return dataclasses.replace(res, params=params)
