@@ -1,0 +1,317 @@
+"""Pieces shared by the readers: file checks, numeric text tables, the time column.
+
+Every problem becomes one :class:`~trackaccel.errors.InputError` naming the file (and the line
+where there is one).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from trackaccel.errors import InputError, ParameterError
+
+#: Sample rate used when a record has no time column and none is given [Hz] (thesis 4.7).
+DEFAULT_FS = 32000.0
+
+#: Allowed deviation of a time column from a uniform grid, as a fraction of the sample interval,
+#: on top of the printed resolution of the column (see :func:`fs_from_time`).
+TIME_REL_TOL = 0.01
+
+#: Largest relative difference between a given ``fs`` and the rate implied by a time column.
+FS_AGREE_REL_TOL = 1e-3
+
+COMMENT_PREFIXES = ("#", "%")
+_SPLIT = re.compile(r"[,;\s]+")
+
+
+def check_file(path: str | os.PathLike[str]) -> Path:
+    """The path as a :class:`Path` if it is an existing, non-empty regular file."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(p, "file not found")
+    if p.is_dir():
+        raise InputError(p, "is a directory, not a record file")
+    if p.stat().st_size == 0:
+        raise InputError(p, "file is empty")
+    return p
+
+
+def read_text(path: Path) -> str:
+    """Decode a text file (UTF-8, falling back to Latin-1); binary content is an error."""
+    raw = path.read_bytes()
+    if b"\x00" in raw[:4096]:
+        raise InputError(path, "binary content where a text table was expected")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
+
+
+def check_fs(fs: float | None, source: str | os.PathLike[str]) -> float | None:
+    """Validate a user-given sample rate (None passes through)."""
+    if fs is None:
+        return None
+    try:
+        f = float(fs)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{os.fspath(source)}: sample rate {fs!r} is not a number") from None
+    if not math.isfinite(f) or f <= 0:
+        raise ParameterError(f"{os.fspath(source)}: sample rate must be positive, got {fs!r}")
+    return f
+
+
+def _is_float(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
+
+
+def split_fields(line: str) -> list[str]:
+    """Fields of one table line: separated by commas, semicolons and/or whitespace."""
+    s = line.strip()
+    return [t for t in _SPLIT.split(s) if t] if s else []
+
+
+def parse_table(
+    path: Path,
+    lines: list[str],
+    first: int,
+    ncols: int | None = None,
+) -> tuple[np.ndarray, list[int]]:
+    """Parse ``lines[first:]`` (comments and blank lines skipped) as a numeric table.
+
+    Parameters
+    ----------
+    path : Path
+        The file, for messages.
+    lines : list of str
+        All lines of the file.
+    first : int
+        0-based index of the first data line.
+    ncols : int, optional
+        Required column count; by default that of the first data line.
+
+    Returns
+    -------
+    table : ndarray, shape (n, ncols)
+        float64 values.
+    lines : list of int
+        1-based file line of every row.
+
+    Raises
+    ------
+    InputError
+        No data rows, a non-numeric field, a row with the wrong number of fields (for example a
+        truncated last line), or NaN/infinite values; the message names the 1-based line.
+    """
+    body_idx = [
+        i
+        for i in range(first, len(lines))
+        if lines[i].strip() and not lines[i].lstrip().startswith(COMMENT_PREFIXES)
+    ]
+    if not body_idx:
+        raise InputError(path, "no data rows")
+    if ncols is None:
+        ncols = len(split_fields(lines[body_idx[0]]))
+    text = "\n".join(lines[i] for i in body_idx)
+    text = text.replace(",", " ").replace(";", " ")
+    flat = None
+    try:
+        flat = np.array(text.split(), dtype=np.float64)
+    except ValueError:
+        flat = None
+    if flat is None or flat.size != ncols * len(body_idx):
+        # slow path: find the first offending line
+        for i in body_idx:
+            toks = split_fields(lines[i])
+            for j, tok in enumerate(toks):
+                if not _is_float(tok):
+                    raise InputError(path, f"non-numeric value {tok[:40]!r} in column {j + 1}", line=i + 1)
+            if len(toks) != ncols:
+                trunc = " (truncated line?)" if i == body_idx[-1] else ""
+                raise InputError(path, f"expected {ncols} fields, found {len(toks)}{trunc}", line=i + 1)
+        raise InputError(path, "table could not be parsed")  # pragma: no cover - defensive
+    table = flat.reshape(len(body_idx), ncols)
+    bad = ~np.isfinite(table)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise InputError(path, f"value {table[r, c]} (NaN or infinite) in column {c + 1}", line=body_idx[r] + 1)
+    lines_1based = [i + 1 for i in body_idx]
+    return np.ascontiguousarray(table), lines_1based
+
+
+def time_resolution(t: np.ndarray) -> float:
+    """Printed resolution of a time column [s]: 10**-d for the fewest decimals d that fit it.
+
+    A column printed with 5 decimals has resolution 1e-5 s; exact binary times give ~1e-12.
+    """
+    scale = float(np.max(np.abs(t))) if t.size else 0.0
+    eps = np.finfo(np.float64).eps
+    for d in range(0, 16):
+        q = 10.0**-d
+        tol = 1e-6 + 16 * eps * scale / q
+        if tol > 0.05:  # float64 cannot resolve finer printing: treat as exact
+            return q
+        k = t / q
+        if np.all(np.abs(k - np.round(k)) <= tol):
+            return q
+    return 0.0
+
+
+def fs_from_time(
+    t: np.ndarray,
+    source: str | os.PathLike[str],
+    *,
+    rel_tol: float = TIME_REL_TOL,
+    line_of=None,
+) -> tuple[float, float]:
+    """Sample rate and start time from a time column, which must be uniform.
+
+    The step is the least-squares slope of the column against the sample index (a whole-number
+    rate is preferred when the column fits it). A column printed with few decimals jitters by
+    its printing resolution ``q`` (found with :func:`time_resolution`); every time must lie
+    within ``q / 2 + rel_tol * dt`` of the fitted grid.
+
+    Parameters
+    ----------
+    t : ndarray [s]
+        Time column.
+    source : str
+        File, for messages.
+    rel_tol : float
+        Allowed extra deviation as a fraction of the sample interval (default 1 %).
+    line_of : callable, optional
+        Maps a row index to a 1-based file line for the message.
+
+    Returns
+    -------
+    fs : float [Hz]
+    t0 : float [s]
+
+    Raises
+    ------
+    InputError
+        Fewer than two samples, time not increasing, or a non-uniform column; names the line.
+    """
+    line_of = line_of or (lambda r: r + 1)
+    n = t.size
+    if n < 2:
+        raise InputError(source, "need at least two samples to derive the sample rate from the time column")
+    d = np.diff(t)
+    nonpos = np.flatnonzero(d <= 0)
+    if nonpos.size:
+        r = int(nonpos[0]) + 1
+        kind = "decreases" if d[nonpos[0]] < 0 else "repeats"
+        raise InputError(
+            source,
+            f"time {kind} ({t[r - 1]:.9g} s then {t[r]:.9g} s); the time column must increase",
+            line=line_of(r),
+            field="time",
+        )
+    q = time_resolution(t)
+    i = np.arange(n, dtype=np.float64)
+    # least-squares line through the column: rounding jitter averages out of the slope
+    im = (n - 1) / 2.0
+    tm = float(np.mean(t))
+    dt = float(np.dot(i - im, t - tm) / np.dot(i - im, i - im))
+    if q >= dt:
+        raise InputError(
+            source,
+            f"time column resolution {q:g} s is not finer than the sample interval {dt:.6g} s",
+            field="time",
+        )
+    tol = 0.5 * q + rel_tol * dt
+    # prefer a whole-number rate when the column is consistent with it
+    fs_round = float(round(1.0 / dt))
+    cands = [1.0 / fs_round] if fs_round > 0 else []
+    cands.append(dt)
+    for step in cands:
+        t0 = tm - step * im
+        dev = np.abs(t - (t0 + step * i))
+        if float(np.max(dev)) <= tol:
+            if q > 0:
+                t0 = round(t0 / q) * q
+            if abs(t0 - t[0]) <= tol:
+                t0 = float(t[0]) if abs(t0 - t[0]) <= 1e-12 * max(1.0, abs(t[0])) else t0
+            return 1.0 / step, float(t0)
+    # name the first irregular step (a gap or a jump) if there is one, else the worst sample
+    step_med = float(np.median(d))
+    odd = np.flatnonzero(np.abs(d - step_med) > q + 2 * rel_tol * step_med)
+    if odd.size:
+        r = int(odd[0]) + 1
+        raise InputError(
+            source,
+            f"non-uniform time column: step {d[r - 1]:.6g} s from {t[r - 1]:.9g} s to {t[r]:.9g} s, "
+            f"usual step {step_med:.6g} s (tolerance: print resolution {q:g} s + {2 * rel_tol:g} x step)",
+            line=line_of(r),
+            field="time",
+        )
+    r = int(np.argmax(dev))
+    raise InputError(
+        source,
+        f"non-uniform time column: {t[r]:.9g} s is {dev[r]:.3g} s off the uniform grid of step "
+        f"{dt:.6g} s (tolerance {tol:.3g} s = half the print resolution {q:g} s + {rel_tol:g} x step)",
+        line=line_of(r),
+        field="time",
+    )
+
+
+def resolve_fs(
+    t: np.ndarray | None,
+    fs: float | None,
+    source: str | os.PathLike[str],
+    *,
+    rel_tol: float = TIME_REL_TOL,
+    line_of=None,
+) -> tuple[float, float]:
+    """Sample rate [Hz] and t0 [s] from a time column and/or a given ``fs``.
+
+    With both, they must agree within :data:`FS_AGREE_REL_TOL`. With neither, :data:`DEFAULT_FS`.
+    """
+    fs = check_fs(fs, source)
+    if t is None:
+        return (fs if fs is not None else DEFAULT_FS), 0.0
+    fs_t, t0 = fs_from_time(t, source, rel_tol=rel_tol, line_of=line_of)
+    if fs is not None and abs(fs_t - fs) > FS_AGREE_REL_TOL * fs:
+        raise InputError(
+            source, f"time column implies {fs_t:.6g} Hz but a sample rate of {fs:g} Hz was given", field="time"
+        )
+    if fs is not None:
+        return fs, t0
+    return fs_t, t0
+
+
+def sniff_head(path: str | os.PathLike[str], nbytes: int = 2048) -> bytes:
+    """The first bytes of a file (empty on any OS error)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(nbytes)
+    except OSError:
+        return b""
+
+
+def numeric_row(line: str) -> bool:
+    toks = split_fields(line)
+    return bool(toks) and all(_is_float(t) for t in toks)
+
+
+def text_lines(path: Path) -> list[str]:
+    return read_text(path).splitlines()
+
+
+__all__ = [
+    "DEFAULT_FS",
+    "TIME_REL_TOL",
+    "check_file",
+    "fs_from_time",
+    "parse_table",
+    "resolve_fs",
+    "time_resolution",
+]

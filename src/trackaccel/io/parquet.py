@@ -1,0 +1,134 @@
+"""The canonical store: one record per Parquet file, written by ``trackaccel ingest``.
+
+Layout: one float64 column ``samples`` (the values, in ``units``), and the schema metadata key
+``trackaccel`` holding JSON with ``format`` (``"trackaccel-record"``), ``version`` (1), ``fs_hz``,
+``t0_s``, ``units``, ``meta`` (:class:`~trackaccel.record.ChannelMeta` as a dict) and ``history``
+(list of ``{"name", "params"}``). Floats are stored as IEEE doubles, so a read returns a Record
+equal to the one written (``==`` compares samples bit for bit). ``fs_hz`` and ``t0_s`` are
+written with ``repr`` so they round-trip exactly too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from trackaccel.errors import InputError, ParameterError
+from trackaccel.fsutil import atomic_path
+from trackaccel.io._common import check_file, sniff_head
+from trackaccel.record import ChannelMeta, Record, Step
+
+SUFFIXES = (".parquet", ".pq")
+META_KEY = b"trackaccel"
+FORMAT = "trackaccel-record"
+VERSION = 1
+
+
+def is_parquet(path: str | os.PathLike[str]) -> bool:
+    """Cheap sniff: the Parquet magic ``PAR1`` at the start of the file."""
+    return sniff_head(path, 4) == b"PAR1"
+
+
+def write_parquet(record: Record, path: str | os.PathLike[str]) -> Path:
+    """Write a Record to the canonical Parquet store (atomically: temp file, then rename).
+
+    Parameters
+    ----------
+    record : Record
+    path : str or Path
+        Target ``.parquet`` file; parent folders are created.
+
+    Returns
+    -------
+    Path
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "fs_hz": record.fs,
+        "t0_s": record.t0,
+        "units": record.units,
+        "n_samples": record.n,
+        "meta": record.meta.to_dict(),
+        "history": record.history_dicts(),
+    }
+    try:
+        blob = json.dumps(meta, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{path}: record metadata is not JSON-serialisable: {exc}") from None
+    table = pa.table({"samples": pa.array(record.samples, type=pa.float64())})
+    table = table.replace_schema_metadata({META_KEY: blob.encode()})
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return path
+
+
+def read_parquet(path: str | os.PathLike[str], fs: float | None = None) -> Record:
+    """Read a record from the canonical Parquet store.
+
+    Parameters
+    ----------
+    path : str or Path
+    fs : float, optional
+        Must equal the stored sample rate if given (the store is authoritative).
+
+    Returns
+    -------
+    Record
+        Exactly as written, history included.
+
+    Raises
+    ------
+    InputError
+        Missing, empty, truncated or corrupt file; a Parquet file that is not a trackaccel record.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    p = check_file(path)
+    try:
+        table = pq.read_table(p)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(p, f"not a readable Parquet file (truncated or corrupt?): {msg}") from None
+    md = table.schema.metadata or {}
+    if META_KEY not in md:
+        raise InputError(p, "Parquet file is not a trackaccel record (no 'trackaccel' schema metadata)")
+    try:
+        m = json.loads(md[META_KEY])
+        if m.get("format") != FORMAT:
+            raise ValueError(f"format {m.get('format')!r}")
+        if int(m.get("version", 0)) > VERSION:
+            raise ValueError(f"version {m.get('version')} is newer than this trackaccel reads ({VERSION})")
+        fs_ = float(m["fs_hz"])
+        t0 = float(m.get("t0_s", 0.0))
+        units = str(m["units"])
+        meta = ChannelMeta.from_dict(m.get("meta") or {})
+        history = tuple(Step.from_dict(d) for d in m.get("history") or [])
+    except (ValueError, TypeError, KeyError) as exc:
+        raise InputError(p, f"bad trackaccel metadata: {exc}", field="trackaccel") from None
+    if "samples" not in table.column_names:
+        raise InputError(p, "no 'samples' column", field="samples")
+    col = table.column("samples")
+    if col.null_count:
+        raise InputError(p, f"{col.null_count} missing values", field="samples")
+    try:
+        samples = np.asarray(col.to_numpy(), dtype=np.float64)
+    except (pa.ArrowException, TypeError, ValueError) as exc:
+        raise InputError(p, f"samples are not numbers: {exc}", field="samples") from None
+    n_expected = m.get("n_samples")
+    if n_expected is not None and int(n_expected) != samples.size:
+        raise InputError(p, f"holds {samples.size} samples but its metadata says {n_expected} (truncated?)", field="samples")
+    if fs is not None and float(fs) != fs_:
+        raise InputError(p, f"stored sample rate is {fs_:g} Hz but {fs:g} Hz was given")
+    try:
+        return Record(samples=samples, fs=fs_, units=units, meta=meta, history=history, t0=t0)
+    except ParameterError as exc:
+        raise InputError(p, str(exc)) from None

@@ -1,0 +1,140 @@
+"""End-point correction, the Hann-tailed window and zero padding (thesis 4.9.3-4.9.6).
+
+References
+----------
+Thesis 4.9.3 (end points adjusted to zero), 4.9.4-4.9.5 (2000-point Hann window split into its
+rising and falling halves around a run of ones), 4.9.6 (zero tails to a power of two, 2^15 for the
+18 000-sample sections); Appendix 1.4 (FFTINT4.M).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trackaccel.errors import ParameterError
+
+
+def remove_endpoint_line(x: np.ndarray) -> np.ndarray:
+    """Subtract the straight line through the first and last samples (thesis 4.9.3).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,) [any unit]
+
+    Returns
+    -------
+    ndarray
+        ``x - line`` with the first and last samples exactly zero.
+
+    Notes
+    -----
+    FFTINT4.M builds the line as ``-b1 + (b1-b2)/n * i`` for ``i = 1..n``, which is zero at
+    neither end exactly; this implementation uses the line through both end points, as the text
+    of 4.9.3 describes ("the end points of the data are adjusted to zero").
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = x.size
+    if n < 2:
+        return x - x
+    line = x[0] + (x[-1] - x[0]) * (np.arange(n) / (n - 1))
+    return x - line
+
+
+def remove_mean(x: np.ndarray) -> np.ndarray:
+    """Subtract the mean."""
+    x = np.asarray(x, dtype=np.float64)
+    return x - x.mean()
+
+
+def remove_linear(x: np.ndarray) -> np.ndarray:
+    """Subtract the least-squares straight line."""
+    from scipy.signal import detrend
+
+    return detrend(np.asarray(x, dtype=np.float64), type="linear")
+
+
+DETRENDS = {"endpoints": remove_endpoint_line, "mean": remove_mean, "linear": remove_linear, "none": None}
+
+
+def detrend(x: np.ndarray, kind: str = "endpoints") -> np.ndarray:
+    """Remove a trend: ``"endpoints"`` (thesis 4.9.3), ``"mean"``, ``"linear"`` or ``"none"``."""
+    if kind not in DETRENDS:
+        raise ParameterError(f"detrend must be one of {', '.join(DETRENDS)}, got {kind!r}")
+    f = DETRENDS[kind]
+    return np.asarray(x, dtype=np.float64).copy() if f is None else f(x)
+
+
+def hann_tailed_window(n: int, start: int = 0, stop: int | None = None, taper: int = 2000) -> np.ndarray:
+    """Window of ones over ``start:stop`` with Hann tails inside it, zeros outside (4.9.4-4.9.5).
+
+    A ``taper``-point symmetric Hann window is split into its rising half (first ``taper//2``
+    points) and falling half (the rest); the window is the rising half at ``start``, ones, and the
+    falling half ending at ``stop``.
+
+    Parameters
+    ----------
+    n : int
+        Length of the record [samples].
+    start, stop : int
+        Section of interest [samples], tails included (``stop`` exclusive; default the whole
+        record).
+    taper : int
+        Length of the Hann window that is split [samples] (thesis: 2000). 0 gives a boxcar.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+
+    Raises
+    ------
+    ParameterError
+        The section lies outside the record or is shorter than the taper.
+
+    References
+    ----------
+    Thesis 4.9.4-4.9.5; FFTINT4.M ``W3 = [zeros W2(1:1000)' ones W2(1001:2000)' zeros]`` with
+    MATLAB's ``hanning(2000)`` (which omits the zero end points).
+    """
+    stop = n if stop is None else stop
+    taper = int(taper)
+    if taper < 0:
+        raise ParameterError(f"taper must be >= 0 samples, got {taper}")
+    if not (0 <= start < stop <= n):
+        raise ParameterError(f"window {start}:{stop} samples lies outside the record (0:{n})")
+    if stop - start < taper:
+        raise ParameterError(
+            f"window {start}:{stop} ({stop - start} samples) is shorter than the taper ({taper} samples)"
+        )
+    w = np.zeros(n)
+    w[start:stop] = 1.0
+    if taper:
+        # MATLAB hanning(N): 0.5*(1-cos(2*pi*k/(N+1))), k=1..N (no zero end points)
+        k = np.arange(1, taper + 1)
+        h = 0.5 * (1.0 - np.cos(2.0 * np.pi * k / (taper + 1)))
+        half = taper // 2
+        w[start : start + half] = h[:half]
+        w[stop - (taper - half) : stop] = h[half:]
+    return w
+
+
+def next_pow2(n: int) -> int:
+    """Smallest power of two >= n."""
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+def padded_length(n: int, pad: int) -> int:
+    """FFT length: the smallest power of two >= ``n + 2 * pad`` (thesis 4.9.6: 2^15 for 18 000)."""
+    if pad < 0:
+        raise ParameterError(f"pad must be >= 0 samples, got {pad}")
+    return next_pow2(n + 2 * pad)
+
+
+def zero_pad(x: np.ndarray, nfft: int) -> tuple[np.ndarray, int]:
+    """Centre ``x`` in ``nfft`` zeros, as FFTINT4.M does; returns (padded, offset of x[0])."""
+    n = x.size
+    if nfft < n:
+        raise ParameterError(f"FFT length {nfft} is shorter than the data ({n})")
+    lead = (nfft - n) // 2
+    out = np.zeros(nfft)
+    out[lead : lead + n] = x
+    return out, lead
