@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "calibrate": "trackaccel.cli.calibrate:calibrate",
     "process": "trackaccel.cli.process:process",
     "damping": "trackaccel.cli.damping:damping",
+    "stats": "trackaccel.cli.stats:stats",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 
