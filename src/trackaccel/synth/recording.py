@@ -1,0 +1,391 @@
+"""A synthetic recording of one catalog run, with its ground truth.
+
+For a digitised run of the catalog: every bogie of that test day's consist passes the
+instrumented sleeper at the run's logged speed over the run's site; the true sleeper displacement
+and acceleration at 32 kHz are the sum of the per-bogie responses (:mod:`.response`); the
+acceleration goes through the measurement chain (:mod:`.chain`); the digitised volts are written
+as a CTRAN-style text file and the truth beside it as ``<base>.truth.parquet``.
+
+Placement in time (documented decision): the bogies are placed so that the catalog's bogie
+windows line up, not from vehicle lengths (the consist gives no lengths and the logged speeds are
+"estimated"). Each window boundary between the window holding a vehicle's leading bogie and the
+one holding its trailing bogie is taken as the vehicle's centre (the listing cuts windows mid
+vehicle, where the sleeper is at rest); the bogies sit at the centre -/+ half the bogie centres
+(Table 4.8: 10.363 m GM, 14.935 m wagons) divided by the speed. Vehicles without windows (run 91
+F-T) are spaced evenly between their neighbours. AQYY 18's articulated bogies sit at the centres
+of their own windows, bogie 1 one bogie-spacing ahead of bogie 2.
+
+Superposing per-bogie responses is an approximation (each bogie is simulated alone on the
+track; the bogies of coupled vehicles, 2-3 m apart, interact through the rail only
+quasi-statically in the sum). It is exact for the linear beam source.
+
+References
+----------
+Thesis 4.4, 4.7 (digitisation), Appendix 3 (consists, run log, digitised data listing).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trackaccel.errors import InputError, ParameterError
+from trackaccel.fsutil import atomic_path
+from trackaccel.provenance import params_hash
+from trackaccel.record import ChannelMeta, Record, Step
+from trackaccel.synth.chain import ChainParams, chain_preset, measure, tone
+from trackaccel.synth.response import BogieSpec, bogie_response
+
+log = logging.getLogger("trackaccel")
+
+FS = 32000.0
+#: Bogie centres [m] (Table 4.8): locomotives and wagons.
+BOGIE_CENTRES_M = {"loco": 10.363, "wagon": 14.935}
+#: Quiet time kept after the last window [s] (the sleeper at rest after the train).
+TAIL_S = 0.5
+LOCO_CLASSES = ("GM", "CL", "DL", "AL")
+
+
+def vehicle_model(row: dict[str, Any]) -> tuple[str, float | None, str]:
+    """(model preset, axle load [t] or None, kind) for one consist row.
+
+    Locomotives (GM, CL, DL, AL, and no. 601) run as the GM two-axle equivalent with the
+    consist's axle load; AQMH 4228 as its preset; AQMH 4247 and every other wagon as the
+    three-piece bogie, loaded to the consist's axle load where one is given, else empty
+    (the thesis gives no masses for them; documented in docs/synth.md).
+    """
+    cls = (row.get("vehicle_class") or "").strip()
+    sid = str(row.get("short_id"))
+    load = row.get("axle_load_t")
+    load = float(load) if load is not None and np.isfinite(float(load)) else None
+    if cls in LOCO_CLASSES or sid == "601":
+        return "gm", load, "loco"
+    if sid == "4228":
+        return "aqmh4228", None, "wagon"
+    if load is None:
+        return "aqmh4247-empty", None, "wagon"
+    return "aqmh4247-14t", load, "wagon"
+
+
+@dataclass(frozen=True)
+class PlacedBogie:
+    """One bogie in the run: what it is and when its centre passes the sleeper."""
+
+    owner: str
+    which: str  # "lead", "trail" or "articulated n"
+    preset: str
+    axle_load_t: float | None
+    t_centre_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(owner=self.owner, which=self.which, preset=self.preset,
+                    axle_load_t=self.axle_load_t, t_centre_s=self.t_centre_s)
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything needed to synthesise one run (from the catalog)."""
+
+    run: int
+    test: int
+    site: int
+    speed_kmh: float
+    date: str
+    tape: str
+    position: str
+    n_samples: int
+    bogies: tuple[PlacedBogie, ...]
+    windows: tuple[dict[str, Any], ...] = field(default_factory=tuple)
+
+
+def plan_run(catalog, run: int) -> RunPlan:
+    """Place every bogie of the run's consist in time so the catalog's windows line up."""
+    info = catalog.run(run)
+    if info["is_calibration"]:
+        raise ParameterError(f"run {run} is a calibration run; use tone_for_test()")
+    if info["speed_kmh"] is None:
+        raise ParameterError(f"run {run} has no logged speed")
+    wins = catalog.windows_for_run(run).to_dicts()
+    cons = catalog.consist_for_test(int(info["test"])).to_dicts()
+    v = float(info["speed_kmh"]) / 3.6
+    lead_win: dict[str, dict] = {}
+    trail_win: dict[str, dict] = {}
+    artic: dict[int, dict] = {}
+    for w in wins:
+        owners = str(w["vehicles"]).split("|")
+        kind = w["kind"]
+        for i, o in enumerate(owners):
+            m = re.fullmatch(r"(\w+)\((\d+)\)", o)
+            if m:
+                artic[int(m.group(2))] = w
+                continue
+            if kind == "lead" or (kind == "pair" and i == 1):
+                lead_win[o] = w
+            elif kind == "trail" or (kind == "pair" and i == 0):
+                trail_win[o] = w
+    centres: list[float | None] = []
+    ids = [str(r["short_id"]) for r in cons]
+    for sid in ids:
+        lw, tw = lead_win.get(sid), trail_win.get(sid)
+        if lw is not None and tw is not None:
+            centres.append((lw["end_s"] + tw["start_s"]) / 2)
+        elif lw is not None:
+            centres.append(lw["end_s"])
+        elif tw is not None:
+            centres.append(tw["start_s"])
+        else:
+            centres.append(None)
+    known = [i for i, c in enumerate(centres) if c is not None]
+    if not known:
+        raise InputError(catalog.file("windows"), f"run {run}: no window names a consist vehicle")
+    ki = np.array(known, dtype=float)
+    kc = np.array([centres[i] for i in known])
+    step = float(np.mean(np.diff(kc) / np.diff(ki))) if len(known) > 1 else 0.6
+    bogies: list[PlacedBogie] = []
+    for i, (row, sid) in enumerate(zip(cons, ids)):
+        preset, load, kind = vehicle_model(row)
+        if sid == "18" or (row.get("vehicle_class") == "AQYY"):
+            if not artic:
+                continue
+            ts = {n: (w["start_s"] + w["end_s"]) / 2 for n, w in artic.items() if n >= 2}
+            if 1 in artic and 2 in ts:
+                sp = (ts[3] - ts[2]) if 3 in ts else 0.4
+                ts[1] = ts[2] - sp
+            for n in sorted(ts):
+                bogies.append(PlacedBogie(f"18({n})", f"articulated {n}", preset, load, float(ts[n])))
+            continue
+        c = centres[i]
+        if c is None:
+            c = float(np.interp(i, ki, kc, left=kc[0] - step * (ki[0] - i), right=kc[-1] + step * (i - ki[-1])))
+            if i < ki[0]:
+                c = kc[0] - step * (ki[0] - i)
+            elif i > ki[-1]:
+                c = kc[-1] + step * (i - ki[-1])
+        half = BOGIE_CENTRES_M[kind] / 2 / v
+        bogies.append(PlacedBogie(sid, "lead", preset, load, float(c - half)))
+        bogies.append(PlacedBogie(sid, "trail", preset, load, float(c + half)))
+    end_s = max(w["end_s"] for w in wins) + TAIL_S
+    return RunPlan(run=run, test=int(info["test"]), site=int(info["site"]), speed_kmh=float(info["speed_kmh"]),
+                   date=str(info["date"]), tape=str(info["tape"] or ""),
+                   position=str(info.get("channel16_position") or ""), n_samples=int(round(end_s * FS)),
+                   bogies=tuple(bogies), windows=tuple(wins))
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The true sleeper motion of a synthetic run [m], [m/s^2] at 32 kHz, positive down."""
+
+    disp: np.ndarray
+    acc: np.ndarray
+    fs: float
+    bogie_peaks: tuple[dict[str, Any], ...]
+
+
+def truth_for_plan(plan: RunPlan, *, source: str = "beam", kb: float | None = None,
+                   zeta_b: float | None = None, progress=None) -> Truth:
+    """Superpose the per-bogie responses of a plan into the run's true displacement/acceleration."""
+    n = plan.n_samples
+    disp = np.zeros(n)
+    acc = np.zeros(n)
+    peaks = []
+    items = plan.bogies if progress is None else progress(plan.bogies)
+    for b in items:
+        r = bogie_response(BogieSpec(b.preset, b.axle_load_t, b.owner), plan.speed_kmh, plan.site,
+                           kb, FS, source, zeta_b)
+        i0 = int(round((b.t_centre_s + r.t[0]) * FS))
+        j0, j1 = max(i0, 0), min(i0 + r.t.size, n)
+        if j1 <= j0:
+            continue
+        disp[j0:j1] += r.disp[j0 - i0:j1 - i0]
+        acc[j0:j1] += r.acc[j0 - i0:j1 - i0]
+        # a response cut by the end of the record leaves its displacement there: keep it at rest
+        peaks.append({**b.to_dict(), "peak_down_m": float(np.max(r.disp)),
+                      "axle_load_model_t": r.info["axle_load_t"]})
+    return Truth(disp=disp, acc=acc, fs=FS, bogie_peaks=tuple(peaks))
+
+
+def _run_seed(seed: int, run: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(seed), int(run)])
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """Paths and summary of one written synthetic run or tone."""
+
+    run: int
+    kind: str
+    path: Path
+    truth_path: Path | None
+    n_samples: int
+    n_clipped: int
+    true_factor: float
+    peak_true_mm: float | None
+    seed: int
+    noise: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(run=self.run, kind=self.kind, path=str(self.path),
+                    truth_path=str(self.truth_path) if self.truth_path else None,
+                    n_samples=self.n_samples, n_clipped=self.n_clipped, true_factor=self.true_factor,
+                    peak_true_mm=self.peak_true_mm, seed=self.seed, noise=self.noise)
+
+
+def synthesize_run(catalog, run: int, *, seed: int = 1990, noise: str = "realistic",
+                   chain: ChainParams | None = None, source: str = "beam"):
+    """The digitised Record and the Truth of one run, without writing anything.
+
+    Returns
+    -------
+    record : Record [V]
+    truth : Truth
+    plan : RunPlan
+    chain : ChainParams
+    """
+    plan = plan_run(catalog, run)
+    chain = chain or chain_for_test(plan.test, noise)
+    truth = truth_for_plan(plan, source=source)
+    out = measure(truth.acc, chain, _run_seed(seed, run))
+    meta = ChannelMeta(run=run, site=plan.site, channel=16, position=plan.position, tape=plan.tape,
+                       date=plan.date, source="",
+                       extra={"synthetic": True, "speed_kmh": plan.speed_kmh, "test": plan.test,
+                              "seed": int(seed), "noise": noise, "response_source": source,
+                              "true_factor": out.info["true_factor"]})
+    step = Step("synth", {"seed": int(seed), "noise": noise, "source": source,
+                          "chain_hash": params_hash(chain.to_dict()), "n_clipped": out.n_clipped})
+    rec = Record(samples=out.volts, fs=FS, units="V", meta=meta, history=(step,))
+    if out.n_clipped:
+        log.warning("run %s: %d samples clipped at the digitiser", run, out.n_clipped)
+    return rec, truth, plan, chain, out
+
+
+#: Table 4.2 per test day: replayed tone peaks (+, -) [V]. Test 4 has no row: the mean of the
+#: three is used.
+TABLE_4_2 = {1: (0.6925, -0.7705), 2: (0.7128, -0.7542), 3: (0.6803, -0.7949)}
+
+
+def chain_for_test(test: int, noise: str = "realistic", **overrides: Any) -> ChainParams:
+    """The chain of a test day: tape gain and offset from that day's Table 4.2 tone peaks."""
+    if test in TABLE_4_2:
+        vp, vn = TABLE_4_2[test]
+    else:
+        vp = float(np.mean([a for a, _ in TABLE_4_2.values()]))
+        vn = float(np.mean([b for _, b in TABLE_4_2.values()]))
+    gain = (vp - vn) / (2 * 1.414)
+    offset = (vp + vn) / 2
+    return chain_preset(noise, tape_gain=gain, tape_offset_v=offset, **overrides)
+
+
+def _write_truth(path: Path, truth: Truth, meta: dict[str, Any], start: int = 0) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    n = truth.disp.size
+    t = (np.arange(n) + start) / truth.fs
+    tbl = pa.table({"time_s": t, "disp_m": truth.disp, "acc_m_s2": truth.acc})
+    tbl = tbl.replace_schema_metadata({b"trackaccel.truth": json.dumps(meta, default=str).encode()})
+    with atomic_path(path) as tmp:
+        pq.write_table(tbl, tmp, compression="zstd")
+
+
+def read_truth(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """(time [s], true displacement [m, down], metadata) of a ``.truth.parquet`` file."""
+    import pyarrow.parquet as pq
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(p, "truth file not found")
+    try:
+        tbl = pq.read_table(p)
+        meta = json.loads(tbl.schema.metadata[b"trackaccel.truth"])
+        return tbl["time_s"].to_numpy(), tbl["disp_m"].to_numpy(), meta
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise InputError(p, f"not a trackaccel truth file ({exc})") from None
+
+
+def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int = 1990,
+              noise: str = "realistic", source: str = "beam", time_decimals: int = 8,
+              value_digits: int = 7) -> SynthResult:
+    """Synthesise one run and write ``R<run>.txt`` (CTRAN-style) and ``R<run>.truth.parquet``.
+
+    Parameters
+    ----------
+    catalog : trackaccel.catalog.Catalog
+    run : int
+        A digitised run of the catalog (one with windows).
+    out_dir : path
+    seed : int
+        Seed; the run number is mixed in, so every run of a set differs and each is reproducible.
+    noise : {"realistic", "low", "none"}
+    source : {"beam", "model"}
+        Where the true response comes from (:func:`.response.bogie_response`).
+    time_decimals, value_digits : int
+        Text precision (fewer decimals keep the committed set small; the reader accepts the
+        resulting jitter of the time column).
+
+    References
+    ----------
+    Thesis 4.7, Appendix 3.
+    """
+    from trackaccel.io import write_ctran
+
+    rec, truth, plan, chain, out = synthesize_run(catalog, run, seed=seed, noise=noise, source=source)
+    out_dir = Path(out_dir)
+    base = out_dir / f"R{run}"
+    path = base.with_suffix(".txt")
+    tpath = Path(str(base) + ".truth.parquet")
+    rec = Record(samples=rec.samples, fs=rec.fs, units=rec.units,
+                 meta=rec.meta.replace(source=str(path), extra={**rec.meta.extra, "truth": tpath.name}),
+                 history=rec.history, t0=rec.t0)
+    meta = {"synthetic": True, "run": run, "site": plan.site, "test": plan.test,
+            "speed_kmh": plan.speed_kmh, "seed": int(seed), "noise": noise, "response_source": source,
+            "units": {"time_s": "s", "disp_m": "m (positive down)", "acc_m_s2": "m/s^2 (positive down)"},
+            "chain": chain.to_dict(), "chain_info": out.info, "true_factor": out.info["true_factor"],
+            "bogies": list(truth.bogie_peaks), "kb_n_per_m": None,
+            "model": _model_summary(source, plan.site)}
+    _write_truth(tpath, truth, meta)
+    write_ctran(rec, path, time_decimals=time_decimals, value_digits=value_digits)
+    return SynthResult(run=run, kind="run", path=path, truth_path=tpath, n_samples=rec.n,
+                       n_clipped=out.n_clipped, true_factor=out.info["true_factor"],
+                       peak_true_mm=float(truth.disp.max() * 1e3), seed=int(seed), noise=noise)
+
+
+def _model_summary(source: str, site: int) -> dict[str, Any]:
+    from trackaccel.model.params import SITE_KB, TrackParams
+
+    tp = TrackParams(kb=SITE_KB[site])
+    return {"source": source, "track": {k: getattr(tp, k) for k in ("mr", "EIr", "ms", "spacing", "kp", "zeta_p", "kb", "zeta_b")}}
+
+
+def write_tone(catalog, test: int, out_dir: str | os.PathLike[str], *, seed: int = 1990,
+               noise: str = "realistic", duration_s: float = 1.0, time_decimals: int = 8,
+               value_digits: int = 7) -> SynthResult:
+    """Write the test day's calibration run (``R<run>_tone.txt``) with its true factor in the header."""
+    from trackaccel.io import write_ctran
+
+    day = catalog.test_days.filter(catalog.test_days["test"] == test)
+    if day.height == 0:
+        raise ParameterError(f"test {test} is not a test day of the catalog (1-4)")
+    run = int(day["calibration_run"][0])
+    info = catalog.run(run)
+    chain = chain_for_test(test, noise)
+    out = tone(chain, _run_seed(seed, run), duration_s=duration_s)
+    path = Path(out_dir) / f"R{run}_tone.txt"
+    meta = ChannelMeta(run=run, site=int(info["site"]), channel=16, position="1 VRMS calibration tone",
+                       tape=str(info["tape"] or ""), date=str(info["date"]), source=str(path),
+                       extra={"synthetic": True, "test": test, "seed": int(seed), "noise": noise,
+                              "true_factor": out.info["true_factor"], "tone_hz": out.info["tone_hz"],
+                              "chain": chain.to_dict()})
+    rec = Record(samples=out.volts, fs=FS, units="V", meta=meta,
+                 history=(Step("synth_tone", {"seed": int(seed), "noise": noise,
+                                              "chain_hash": params_hash(chain.to_dict())}),))
+    write_ctran(rec, path, time_decimals=time_decimals, value_digits=value_digits)
+    return SynthResult(run=run, kind="tone", path=path, truth_path=None, n_samples=rec.n,
+                       n_clipped=out.n_clipped, true_factor=out.info["true_factor"], peak_true_mm=None,
+                       seed=int(seed), noise=noise)
