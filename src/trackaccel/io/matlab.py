@@ -171,14 +171,24 @@ def write_matlab(record: Record, path: str | os.PathLike[str], *, version: str =
         MAT-file level. Level 4 cannot be compressed.
     compress : bool
         Compress a level-5 file.
+
+    The output is byte-for-byte reproducible (the level-5 text header carries no date).
     """
     from scipy.io import savemat
 
     if version not in ("4", "5"):
         raise ParameterError(f"MAT-file version must be '4' or '5', got {version!r}")
+    import io
+
     path = Path(path)
     accel = np.column_stack([record.time, record.samples])
+    buf = io.BytesIO()
+    savemat(buf, {"accel": accel}, format=version, do_compression=(compress and version == "5"))
+    data = bytearray(buf.getvalue())
+    if version == "5":
+        # scipy stamps the creation time into the 116-byte text header; a fixed text keeps the
+        # output byte-for-byte reproducible
+        data[:116] = b"MATLAB 5.0 MAT-file, written by trackaccel".ljust(116, b" ")
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            savemat(fh, {"accel": accel}, format=version, do_compression=(compress and version == "5"))
+        tmp.write_bytes(bytes(data))
     return path
