@@ -1,0 +1,735 @@
+"""Time integration of the track/vehicle model: static equilibrium, fast Newmark, RK reference.
+
+The equations of motion are ``M a + C v + K u = F0 - B(x(t))^T F(alpha)`` with the constant linear
+part (``M`` diagonal, ``C`` and ``K`` banded, block diagonal track | vehicle), a constant load
+``F0`` (gravity and the frozen body's secondary spring forces) and the Hertz forces
+``F_j = (alpha_j/C)^1.5`` of the four wheels, ``alpha = B u + r`` (:mod:`.contact`).
+
+Default scheme: Newmark average acceleration (trapezoidal rule; unconditionally stable, no
+numerical damping, energy conserving for the linear part). The effective matrix
+``K + 2C/dt + 4M/dt^2`` is constant: it is Cholesky-factorised ONCE in band form. Each step needs
+one banded solve for the linear predictor and a Newton iteration on the four contact compressions
+only, using ``S = B K_eff^-1 B^T`` (4x4) built from precomputed columns of ``K_eff^-1`` at the rail
+and wheel DOFs (a Schur/Woodbury low-rank correction). The step loop is compiled with numba.
+
+Reference: scipy ``solve_ivp`` (RK45, as the thesis's ode45, or DOP853) on the first-order system.
+
+References
+----------
+Williams (1994), sections 3.5-3.6 (RK45 state-space solution); Newmark (1959); Zhai (1996) for
+fast schemes in train/track dynamics.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+from numba import njit
+
+from trackaccel.errors import ModelError
+from trackaccel.model.assembly import (
+    TrackSystem,
+    VehicleSystem,
+    assemble_track,
+    assemble_vehicle,
+    block_system,
+    contact_matrix,
+)
+from trackaccel.model.contact import hertz_constant, linear_stiffness
+from trackaccel.model.defects import Defect
+from trackaccel.model.params import G, ModelParams
+
+log = logging.getLogger("trackaccel")
+
+
+# ---------------------------------------------------------------------------------------------
+# The problem in arrays
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class Problem:
+    """Everything the integrators need, as arrays (built by :func:`build_problem`)."""
+
+    track: TrackSystem
+    vehicle: VehicleSystem
+    M: sp.csr_matrix
+    C: sp.csr_matrix
+    K: sp.csr_matrix
+    mdiag: np.ndarray
+    F0: np.ndarray
+    ndof: int
+    bw: int
+    Ch: float
+    speed: float
+    x0: float  # trailing-axle position at t = 0 [m]
+    t_end: float
+    wheel_dofs: np.ndarray  # global
+    wheel_rail: np.ndarray
+    wheel_off: np.ndarray
+    rail_w: np.ndarray
+    rail_t: np.ndarray
+    nst: int
+    spacing: float
+    dxs: np.ndarray
+    dzs: np.ndarray
+    doff: np.ndarray
+    body_q: np.ndarray  # frozen body [bounce, roll]
+    defect: Defect
+
+
+def _band_width(A: sp.spmatrix) -> int:
+    A = sp.coo_matrix(A)
+    return int(np.max(np.abs(A.row - A.col))) if A.nnz else 0
+
+
+def _to_lower_band(A: sp.spmatrix, bw: int) -> np.ndarray:
+    """Symmetric sparse matrix -> lower band storage ``ab[k, j] = A[j+k, j]``."""
+    A = sp.coo_matrix(A)
+    n = A.shape[0]
+    ab = np.zeros((bw + 1, n))
+    keep = A.row >= A.col
+    np.add.at(ab, (A.row[keep] - A.col[keep], A.col[keep]), A.data[keep])
+    return ab
+
+
+def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | None = None) -> Problem:
+    """Assemble the frozen-body system and the run geometry for ``params``.
+
+    ``body_q`` is the frozen body ``[bounce, roll]``; by default the static value with the body
+    free, scaled by ``run.body_height_factor``, plus ``run.body_roll``.
+    """
+    track = assemble_track(params.track)
+    veh = assemble_vehicle(params.vehicle, frozen_body=True)
+    M, C, K = block_system(track, veh)
+    n = track.ndof + veh.ndof
+    mdiag = M.diagonal().copy()
+    rot = np.concatenate([track.is_rotation, veh.is_rotation])
+    Ch = hertz_constant(params.contact)
+    if body_q is None:
+        qs = static_body_position(params, defect)
+        body_q = np.array([params.run.body_height_factor * qs[0], qs[1] + params.run.body_roll])
+    F0 = np.where(rot, 0.0, -G * mdiag)
+    F0[track.ndof:] += -veh.K_body @ body_q
+    bw = max(_band_width(K), _band_width(C))
+    dxs, dzs, doff = defect.tables(track.length)
+    return Problem(
+        track=track, vehicle=veh, M=M, C=C, K=K, mdiag=mdiag, F0=F0, ndof=n, bw=bw, Ch=Ch,
+        speed=params.run.speed, x0=params.run.start_bay * params.track.spacing,
+        t_end=(params.run.end_bay - params.run.start_bay) * params.track.spacing / params.run.speed,
+        wheel_dofs=veh.wheel_dofs + track.ndof, wheel_rail=veh.wheel_rail.astype(np.int64),
+        wheel_off=veh.wheel_offset.astype(float), rail_w=track.rail_w.astype(np.int64),
+        rail_t=track.rail_theta.astype(np.int64), nst=track.rail_w.shape[1],
+        spacing=track.spacing, dxs=dxs, dzs=dzs, doff=doff, body_q=np.asarray(body_q, float),
+        defect=defect,
+    )
+
+
+def _wheel_x(prob: Problem, t: float) -> np.ndarray:
+    return prob.x0 + prob.speed * t + prob.wheel_off
+
+
+def _defect_at(prob: Problem, x: np.ndarray) -> np.ndarray:
+    return np.array([prob.defect.height(int(prob.wheel_rail[j]), x[j]) for j in range(4)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Static equilibrium
+# ---------------------------------------------------------------------------------------------
+
+def _static_newton(K: sp.spmatrix, F0: np.ndarray, B: sp.spmatrix, r: np.ndarray, Ch: float,
+                   P_guess: float) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``K u + B^T F(B u + r) = F0`` by Newton from a linearised-contact start."""
+    P = max(P_guess, 1.0)
+    k = linear_stiffness(P, Ch)
+    a_s = Ch * P ** (2.0 / 3.0)
+    Kd = K.toarray()
+    Bd = B.toarray()
+    A = Kd + k * Bd.T @ Bd
+    u = la.solve(A, F0 - Bd.T @ (np.full(4, P - k * a_s) + k * r), assume_a="sym")
+    for _ in range(100):
+        alpha = Bd @ u + r
+        ap = np.maximum(alpha, 0.0)
+        F = (ap / Ch) ** 1.5
+        dF = np.where(alpha > 0, 1.5 * np.sqrt(ap) / Ch**1.5, 0.0)
+        R = Kd @ u + Bd.T @ F - F0
+        J = Kd + Bd.T @ (dF[:, None] * Bd)
+        du = la.solve(J, -R)
+        # damped step keeps a wheel from jumping deep into lift-off on the first iterations
+        u = u + du
+        if np.max(np.abs(du)) < 1e-14 + 1e-10 * np.max(np.abs(u)):
+            break
+    else:
+        raise ModelError("static equilibrium did not converge (Newton, 100 iterations)")
+    alpha = Bd @ u + r
+    if np.any(alpha <= 0):
+        raise ModelError("static equilibrium: a wheel is not in contact (check loads and defect)")
+    return u, (np.maximum(alpha, 0) / Ch) ** 1.5
+
+
+def static_body_position(params: ModelParams, defect: Defect) -> np.ndarray:
+    """Static ``[bounce, roll]`` of the half body with the body free [m, rad]."""
+    track = assemble_track(params.track)
+    veh = assemble_vehicle(params.vehicle, frozen_body=False)
+    M, C, K = block_system(track, veh)
+    rot = np.concatenate([track.is_rotation, veh.is_rotation])
+    F0 = np.where(rot, 0.0, -G * M.diagonal())
+    x = params.run.start_bay * params.track.spacing + veh.wheel_offset
+    B = contact_matrix(track, veh, x)
+    r = np.array([defect.height(int(veh.wheel_rail[j]), x[j]) for j in range(4)])
+    Ch = hertz_constant(params.contact)
+    u, _ = _static_newton(K, F0, B, r, Ch, params.vehicle.total_mass * G / 4)
+    nb = track.ndof + veh.ndof - 2
+    return u[nb:nb + 2].copy()
+
+
+def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Static displacement ``u`` [m, rad] and wheel forces [N] with the wheels at time ``t``."""
+    x = _wheel_x(prob, t)
+    B = contact_matrix(prob.track, prob.vehicle, x)
+    r = _defect_at(prob, x)
+    P = float(-np.sum(prob.F0)) / 4.0
+    return _static_newton(prob.K, prob.F0, B, r, prob.Ch, P)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _band_solve(Lf, Lb, inv_d, b, out):
+    """Solve (L L^T) x = b for banded Cholesky L stored row-wise for speed.
+
+    ``Lf[i, k] = L[i, i-k]`` (forward sweep), ``Lb[i, k] = L[i+k, i]`` (backward sweep), ``k >= 1``;
+    ``inv_d[i] = 1/L[i, i]``.
+    """
+    bw = Lf.shape[1] - 1
+    n = b.shape[0]
+    for i in range(n):
+        s = b[i]
+        k0 = bw if i >= bw else i
+        for k in range(1, k0 + 1):
+            s -= Lf[i, k] * out[i - k]
+        out[i] = s * inv_d[i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        k1 = bw if i + bw < n else n - 1 - i
+        for k in range(1, k1 + 1):
+            s -= Lb[i, k] * out[i + k]
+        out[i] = s * inv_d[i]
+
+
+def _split_band(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    bw = L.shape[0] - 1
+    n = L.shape[1]
+    Lf = np.zeros((n, bw + 1))
+    Lb = np.zeros((n, bw + 1))
+    for k in range(1, bw + 1):
+        Lf[k:, k] = L[k, : n - k]
+        Lb[: n - k, k] = L[k, : n - k]
+    return Lf, Lb, 1.0 / L[0]
+
+
+@njit(cache=True)
+def _sym_band_matvec(A, x, out):
+    """out = A x for symmetric A in lower band storage."""
+    bw = A.shape[0] - 1
+    n = x.shape[0]
+    for i in range(n):
+        out[i] = A[0, i] * x[i]
+    for k in range(1, bw + 1):
+        for j in range(n - k):
+            a = A[k, j]
+            if a != 0.0:
+                out[j + k] += a * x[j]
+                out[j] += a * x[j + k]
+
+
+@njit(cache=True)
+def _interp_slope(xs, zs, lo, hi, x):
+    """Linear interpolation (zero outside) and its slope on one rail's table."""
+    if x <= xs[lo] or x >= xs[hi - 1]:
+        return 0.0, 0.0
+    # binary search
+    a = lo
+    b = hi - 1
+    while b - a > 1:
+        m = (a + b) // 2
+        if xs[m] <= x:
+            a = m
+        else:
+            b = m
+    s = (zs[b] - zs[a]) / (xs[b] - xs[a])
+    return zs[a] + s * (x - xs[a]), s
+
+
+@njit(cache=True)
+def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
+    """Rail DOFs, Hermite weights and their x-derivatives under a wheel at x."""
+    e = int(x / spacing)
+    if e > nst:
+        e = nst
+    if e < 0:
+        e = 0
+    xi = (x - e * spacing) / spacing
+    l = spacing
+    x2 = xi * xi
+    x3 = x2 * xi
+    w[0] = 1 - 3 * x2 + 2 * x3
+    w[1] = l * (xi - 2 * x2 + x3)
+    w[2] = 3 * x2 - 2 * x3
+    w[3] = l * (-x2 + x3)
+    dw[0] = (-6 * xi + 6 * x2) / l
+    dw[1] = 1 - 4 * xi + 3 * x2
+    dw[2] = (6 * xi - 6 * x2) / l
+    dw[3] = -2 * xi + 3 * x2
+    left = e - 1
+    right = e
+    if left >= 0:
+        dofs[0] = rail_w[rail, left]
+        dofs[1] = rail_t[rail, left]
+    else:
+        dofs[0] = -1
+        dofs[1] = -1
+    if right < nst:
+        dofs[2] = rail_w[rail, right]
+        dofs[3] = rail_t[rail, right]
+    else:
+        dofs[2] = -1
+        dofs[3] = -1
+
+
+@njit(cache=True)
+def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols, Kcc, cmap,
+                    rail_w, rail_t, nst, spacing, wheel_dofs, wheel_rail, wheel_off, x0, V,
+                    dxs, dzs, doff, Ch, U, Vs, Fc, Al, Sl, tol, store_every, seats, cb_seat,
+                    Eb, seat_min, Dc, Wc, with_dissipation):
+    n = u.shape[0]
+    b = np.empty(n)
+    tmp = np.empty(n)
+    tmp2 = np.empty(n)
+    u0 = np.empty(n)
+    dofs = np.empty((4, 5), np.int64)
+    wts = np.empty((4, 5))
+    dws = np.empty((4, 5))
+    wrow = np.empty(4)
+    dwrow = np.empty(4)
+    drow = np.empty(4, np.int64)
+    S = np.empty((4, 4))
+    alpha0 = np.empty(4)
+    alpha = np.empty(4)
+    F = np.empty(4)
+    dF = np.empty(4)
+    r = np.empty(4)
+    rs = np.empty(4)
+    J = np.empty((4, 4))
+    g = np.empty(4)
+    c1 = 4.0 / (dt * dt)
+    c2 = 4.0 / dt
+    c3 = 2.0 / dt
+    iters_total = 0
+    C15 = Ch ** 1.5
+    ns = seats.shape[0]
+    vseat = np.empty(ns)
+    for q in range(ns):
+        vseat[q] = v[seats[q]]
+        if u[seats[q]] < seat_min[q]:
+            seat_min[q] = u[seats[q]]
+    cv = np.empty(n)
+    p_diss = 0.0
+    if with_dissipation:
+        _sym_band_matvec(Cb, v, cv)
+        for i in range(n):
+            p_diss += v[i] * cv[i]
+    p_work = 0.0
+    for j in range(4):
+        p_work += Fc[0, j] * V * Sl[0, j]
+    D = 0.0
+    W = 0.0
+    kst = 0
+    for j in range(4):
+        alpha[j] = Al[0, j]
+    for step in range(1, nsteps + 1):
+        t = step * dt
+        # --- linear predictor
+        for i in range(n):
+            tmp[i] = c3 * u[i] + v[i]
+        _sym_band_matvec(Cb, tmp, tmp2)
+        for i in range(n):
+            b[i] = F0[i] + mdiag[i] * (c1 * u[i] + c2 * v[i] + a[i]) + tmp2[i]
+        _band_solve(Lf, Lb, inv_d, b, u0)
+        # --- contact geometry at t
+        for j in range(4):
+            x = x0 + V * t + wheel_off[j]
+            rail = wheel_rail[j]
+            _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
+            for k in range(4):
+                dofs[j, k] = drow[k]
+                wts[j, k] = wrow[k]
+                dws[j, k] = dwrow[k]
+            dofs[j, 4] = wheel_dofs[j]
+            wts[j, 4] = -1.0
+            dws[j, 4] = 0.0
+            hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
+            r[j] = hz
+            rs[j] = sl
+        # S = B K_eff^-1 B^T from the contact block of K_eff^-1 ; alpha0 = B u0 + r
+        for j in range(4):
+            s0 = r[j]
+            for k in range(5):
+                d = dofs[j, k]
+                if d >= 0:
+                    s0 += wts[j, k] * u0[d]
+            alpha0[j] = s0
+        for m in range(4):
+            for j in range(m, 4):
+                s = 0.0
+                for k in range(5):
+                    dm = dofs[m, k]
+                    if dm >= 0:
+                        cm = cmap[dm]
+                        wm = wts[m, k]
+                        for l in range(5):
+                            dj = dofs[j, l]
+                            if dj >= 0:
+                                s += wm * wts[j, l] * Kcc[cm, cmap[dj]]
+                S[m, j] = s
+                S[j, m] = s
+        # --- Newton on alpha: alpha - alpha0 + S F(alpha) = 0
+        converged = False
+        for it in range(60):
+            for j in range(4):
+                if alpha[j] > 0:
+                    sq = math.sqrt(alpha[j])
+                    F[j] = alpha[j] * sq / C15
+                    dF[j] = 1.5 * sq / C15
+                else:
+                    F[j] = 0.0
+                    dF[j] = 0.0
+            gmax = 0.0
+            for m in range(4):
+                s = alpha[m] - alpha0[m]
+                for j in range(4):
+                    s += S[m, j] * F[j]
+                    J[m, j] = S[m, j] * dF[j]
+                J[m, m] += 1.0
+                g[m] = -s
+                if abs(s) > gmax:
+                    gmax = abs(s)
+            iters_total += 1
+            if gmax < tol:
+                converged = True
+                break
+            # solve J d = g (4x4 Gaussian elimination, partial pivoting)
+            for p in range(4):
+                piv = p
+                big = abs(J[p, p])
+                for q in range(p + 1, 4):
+                    if abs(J[q, p]) > big:
+                        big = abs(J[q, p])
+                        piv = q
+                if piv != p:
+                    for q in range(4):
+                        tmpv = J[p, q]
+                        J[p, q] = J[piv, q]
+                        J[piv, q] = tmpv
+                    tmpv = g[p]
+                    g[p] = g[piv]
+                    g[piv] = tmpv
+                for q in range(p + 1, 4):
+                    f = J[q, p] / J[p, p]
+                    for c in range(p, 4):
+                        J[q, c] -= f * J[p, c]
+                    g[q] -= f * g[p]
+            for p in range(3, -1, -1):
+                s = g[p]
+                for q in range(p + 1, 4):
+                    s -= J[p, q] * g[q]
+                g[p] = s / J[p, p]
+            for j in range(4):
+                anew = alpha[j] + g[j]
+                # guard the kink at alpha = 0: step to just below/above it first
+                if alpha[j] > 0 and anew < 0:
+                    anew = 0.0 if alpha[j] > 1e-12 else anew
+                alpha[j] = anew
+        if not converged:
+            return -step, iters_total
+        # --- update state: u = u0 - K_eff^-1 B^T F
+        for j in range(4):
+            if F[j] != 0.0:
+                for k in range(5):
+                    d = dofs[j, k]
+                    if d >= 0:
+                        f = F[j] * wts[j, k]
+                        row = cmap[d]
+                        for i in range(n):
+                            u0[i] -= f * Kinv_cols[row, i]
+        for i in range(n):
+            un = u0[i]
+            vn = c3 * (un - u[i]) - v[i]
+            an = c1 * (un - u[i]) - c2 * v[i] - a[i]
+            u[i] = un
+            v[i] = vn
+            a[i] = an
+        pw = 0.0
+        for j in range(4):
+            Fc[step, j] = F[j]
+            Al[step, j] = alpha[j]
+            s = rs[j]
+            for k in range(4):
+                d = dofs[j, k]
+                if d >= 0:
+                    s += dws[j, k] * u[d]
+            Sl[step, j] = s
+            pw += F[j] * V * s
+        W += 0.5 * dt * (p_work + pw)
+        p_work = pw
+        for q in range(ns):
+            vq = v[seats[q]]
+            Eb[q] += 0.5 * dt * cb_seat[q] * (vseat[q] * vseat[q] + vq * vq)
+            vseat[q] = vq
+            uq = u[seats[q]]
+            if uq < seat_min[q]:
+                seat_min[q] = uq
+        if with_dissipation:
+            _sym_band_matvec(Cb, v, cv)
+            pd = 0.0
+            for i in range(n):
+                pd += v[i] * cv[i]
+            D += 0.5 * dt * (p_diss + pd)
+            p_diss = pd
+        if step % store_every == 0:
+            kst += 1
+            for i in range(n):
+                U[kst, i] = u[i]
+                Vs[kst, i] = v[i]
+            Dc[kst] = D
+            Wc[kst] = W
+    return nsteps, iters_total
+
+
+# ---------------------------------------------------------------------------------------------
+# Drivers
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class Trajectory:
+    """Raw integration output on the time grid ``t`` (see :class:`~.result.SimResult`)."""
+
+    t: np.ndarray
+    U: np.ndarray  # (nt, ndof)
+    V: np.ndarray
+    F: np.ndarray  # (nt, 4) contact forces [N]
+    alpha: np.ndarray  # (nt, 4) compressions [m]
+    slope: np.ndarray  # (nt, 4) d(rail height + defect)/dx under each wheel [-]
+    steps: int
+    rhs_evals: int
+    newton_iters: int
+    wall_time_s: float
+    method: str
+    dt: float | None
+    t_contact: np.ndarray | None = None  # time grid of F/alpha/slope (default: t)
+    ballast_energy: np.ndarray | None = None  # (n_sleepers, 2) [J], in-loop trapezoid
+    seat_min: np.ndarray | None = None  # (n_sleepers, 2) [m], minimum over every step
+    dissipated: np.ndarray | None = None  # cumulative damping dissipation at t [J]
+    work: np.ndarray | None = None  # cumulative work input at t [J]
+
+
+def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 25) -> float:
+    """Step [s] resolving ``f_max`` (contact / pinned-pinned resonances, 1-2 kHz) with
+    ``points_per_period`` steps, rounded so the run has an integer number of steps."""
+    dt = 1.0 / (f_max * points_per_period)
+    n = max(int(math.ceil(prob.t_end / dt)), 1)
+    return prob.t_end / n
+
+
+def prepare_newmark(prob: Problem, dt: float) -> tuple[np.ndarray, ...]:
+    """Factorise ``K_eff`` once; return ``(L_band, C_band, Kinv_cols, cmap, Kinv_cc)``.
+
+    ``Kinv_cols[c]`` is row ``c`` of ``K_eff^-1`` for contact DOF ``c`` (rail DOFs, then wheels);
+    ``cmap[dof]`` maps a global DOF to ``c`` (-1 if none); ``Kinv_cc`` is the contact block.
+    """
+    Keff = (prob.K + (2.0 / dt) * prob.C + (4.0 / dt**2) * sp.diags(prob.mdiag)).tocsr()
+    ab = _to_lower_band(Keff, prob.bw)
+    try:
+        L = la.cholesky_banded(ab, lower=True)
+    except la.LinAlgError as err:
+        raise ModelError(f"effective stiffness matrix is not positive definite: {err}") from None
+    Cb = _to_lower_band(prob.C, prob.bw)
+    cdofs = np.concatenate([prob.rail_w.ravel(), prob.rail_t.ravel(), prob.wheel_dofs])
+    cmap = -np.ones(prob.ndof, np.int64)
+    cmap[cdofs] = np.arange(len(cdofs))
+    E = np.zeros((prob.ndof, len(cdofs)))
+    E[cdofs, np.arange(len(cdofs))] = 1.0
+    cols = la.cho_solve_banded((L, True), E)  # (ndof, nc)
+    return L, Cb, np.ascontiguousarray(cols.T), cmap, np.ascontiguousarray(cols[cdofs, :])
+
+
+def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, store_every: int = 1,
+                with_dissipation: bool = True) -> Trajectory:
+    """Fast default: Newmark average acceleration with Newton on the contact DOFs (compiled).
+
+    Parameters
+    ----------
+    prob : Problem
+    dt : float [s], optional
+        Time step; default :func:`default_dt` (25 steps per period of 2 kHz, 2e-5 s).
+    tol : float [m]
+        Newton tolerance on the contact compression residual.
+    store_every : int
+        Keep displacements and velocities of all DOFs every ``store_every`` steps (contact forces,
+        ballast energy and the sleeper-seat peaks are always evaluated every step).
+    with_dissipation : bool
+        Integrate the total damping dissipation ``v^T C v`` (energy balance) in the loop.
+    """
+    dt = default_dt(prob) if dt is None else float(dt)
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ModelError(f"dt must be positive, got {dt}")
+    nsteps = max(int(round(prob.t_end / dt)), 1)
+    dt = prob.t_end / nsteps
+    t0 = time.perf_counter()
+    u, Fst = static_equilibrium(prob, 0.0)
+    L, Cb, Kc, cmap, Kcc = prepare_newmark(prob, dt)
+    Lf, Lb, inv_d = _split_band(L)
+    n = prob.ndof
+    v = np.zeros(n)
+    x = _wheel_x(prob, 0.0)
+    B = contact_matrix(prob.track, prob.vehicle, x)
+    r = _defect_at(prob, x)
+    alpha_s = B @ u + r
+    a = (prob.F0 - prob.K @ u - B.T @ Fst) / prob.mdiag
+    nst_store = nsteps // store_every
+    U = np.empty((nst_store + 1, n)); U[0] = u
+    Vs = np.empty((nst_store + 1, n)); Vs[0] = v
+    Fc = np.empty((nsteps + 1, 4)); Fc[0] = Fst
+    Al = np.empty((nsteps + 1, 4)); Al[0] = alpha_s
+    Sl = np.zeros((nsteps + 1, 4))
+    Sl[0] = _contact_py(prob, 0.0, u)[3]
+    seats = prob.track.seat.ravel().astype(np.int64)  # order: sleeper i rail A, rail B
+    cb_seat = prob.track.cb.ravel().astype(float)
+    Eb = np.zeros(len(seats))
+    seat_min = np.full(len(seats), np.inf)
+    Dc = np.zeros(nst_store + 1)
+    Wc = np.zeros(nst_store + 1)
+    done, iters = _newmark_kernel(
+        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, Cb, prob.F0, Kc, Kcc, cmap,
+        prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64),
+        prob.wheel_rail, prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff,
+        prob.Ch, U, Vs, Fc, Al, Sl, tol, int(store_every), seats, cb_seat, Eb, seat_min, Dc, Wc,
+        bool(with_dissipation),
+    )
+    if done < 0:
+        raise ModelError(f"contact Newton iteration did not converge at step {-done} (dt = {dt:.3g} s)")
+    wall = time.perf_counter() - t0
+    tfine = np.arange(nsteps + 1) * dt
+    tr = Trajectory(tfine[::store_every][: nst_store + 1], U, Vs, Fc, Al, Sl, nsteps, nsteps, int(iters),
+                    wall, "default", dt)
+    tr.t_contact = tfine
+    tr.ballast_energy = Eb.reshape(-1, 2)
+    tr.seat_min = seat_min.reshape(-1, 2)
+    tr.dissipated = Dc if with_dissipation else None
+    tr.work = Wc
+    return tr
+
+
+def _contact_py(prob: Problem, t: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Contact forces, generalised force, compressions and slopes at ``(t, u)`` (numpy)."""
+    from trackaccel.model.elements import hermite, hermite_slope
+
+    x = _wheel_x(prob, t)
+    Q = np.zeros(prob.ndof)
+    F = np.zeros(4)
+    al = np.zeros(4)
+    sl = np.zeros(4)
+    for j in range(4):
+        rail = int(prob.wheel_rail[j])
+        e = min(int(x[j] / prob.spacing), prob.nst)
+        xi = (x[j] - e * prob.spacing) / prob.spacing
+        N = hermite(xi, prob.spacing)
+        dN = hermite_slope(xi, prob.spacing)
+        d = []
+        if e - 1 >= 0:
+            d += [(prob.rail_w[rail, e - 1], 0), (prob.rail_t[rail, e - 1], 1)]
+        if e < prob.nst:
+            d += [(prob.rail_w[rail, e], 2), (prob.rail_t[rail, e], 3)]
+        lo, hi = prob.doff[rail], prob.doff[rail + 1]
+        xs, zs = prob.dxs[lo:hi], prob.dzs[lo:hi]
+        h = float(np.interp(x[j], xs, zs, left=0.0, right=0.0))
+        k = np.searchsorted(xs, x[j]) if xs[0] < x[j] < xs[-1] else -1
+        s = (zs[k] - zs[k - 1]) / (xs[k] - xs[k - 1]) if k > 0 else 0.0
+        a_ = h - u[prob.wheel_dofs[j]] + sum(N[c] * u[i] for i, c in d)
+        f = (a_ / prob.Ch) ** 1.5 if a_ > 0 else 0.0
+        for i, c in d:
+            Q[i] -= N[c] * f
+        Q[prob.wheel_dofs[j]] += f
+        F[j], al[j] = f, a_
+        sl[j] = s + sum(dN[c] * u[i] for i, c in d)
+    return F, Q, al, sl
+
+
+def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: str = "RK45",
+                  rtol: float = 1e-7, atol: float = 1e-10) -> Trajectory:
+    """Accurate reference: scipy ``solve_ivp`` on ``y = [u, v]`` from the static equilibrium.
+
+    Parameters
+    ----------
+    prob : Problem
+    t_eval : ndarray [s], optional
+        Output times (default: the default scheme's grid).
+    method : {"RK45", "DOP853"}
+    rtol, atol : float
+        Tolerances (``atol`` [m and m/s]); the thesis ran ode45 at 1e-5.
+    """
+    from scipy.integrate import solve_ivp
+
+    n = prob.ndof
+    u0, _ = static_equilibrium(prob, 0.0)
+    y0 = np.concatenate([u0, np.zeros(n)])
+    K, C, F0, m = prob.K, prob.C, prob.F0, prob.mdiag
+    nfev = [0]
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        nfev[0] += 1
+        u, v = y[:n], y[n:]
+        _, Q, _, _ = _contact_py(prob, t, u)
+        acc = (F0 + Q - K @ u - C @ v) / m
+        return np.concatenate([v, acc])
+
+    if t_eval is None:
+        dt = default_dt(prob)
+        t_eval = np.linspace(0.0, prob.t_end, int(round(prob.t_end / dt)) + 1)
+    t_eval = np.asarray(t_eval, float)
+    from scipy.integrate import DOP853, RK45
+
+    cls = {"RK45": RK45, "DOP853": DOP853}.get(method)
+    if cls is None:
+        raise ModelError(f"reference method must be RK45 or DOP853, got {method!r}")
+    t0 = time.perf_counter()
+    solver = cls(rhs, 0.0, y0, prob.t_end, rtol=rtol, atol=atol)
+    Y = np.empty((len(t_eval), 2 * n))
+    k = 0
+    while k < len(t_eval) and t_eval[k] <= 0.0:
+        Y[k] = y0
+        k += 1
+    steps = 0
+    while solver.status == "running":
+        msg = solver.step()
+        if solver.status == "failed":
+            raise ModelError(f"reference integrator failed: {msg}")
+        steps += 1
+        if k < len(t_eval) and t_eval[k] <= solver.t:
+            dense = solver.dense_output()
+            while k < len(t_eval) and t_eval[k] <= solver.t:
+                Y[k] = dense(t_eval[k])
+                k += 1
+    wall = time.perf_counter() - t0
+    U, Vv = Y[:, :n].copy(), Y[:, n:].copy()
+    F = np.zeros((len(t_eval), 4)); A = np.zeros_like(F); S = np.zeros_like(F)
+    for i, t in enumerate(t_eval):
+        F[i], _, A[i], S[i] = _contact_py(prob, t, U[i])
+    return Trajectory(t_eval, U, Vv, F, A, S, steps, int(nfev[0]), 0, wall, f"reference-{method}", None)
