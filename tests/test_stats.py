@@ -357,3 +357,23 @@ def test_figure_draws_the_regression(cat):
     np.testing.assert_allclose(yd, a + b * np.asarray(xd), rtol=1e-9)
     assert any(ln.get_label().startswith("Table 4.3") for ln in ax.get_lines())
     assert "Fig. 4.21" in ax.get_title()
+
+
+def test_parquet_folder_skips_a_bad_file(tmp_path, caplog):
+    t = SMALL.with_columns(pl.col("vehicle").alias("vehicles")).drop("vehicle")
+    for run, part in t.group_by("run"):
+        d = tmp_path / "res" / "site=1" / f"run={run[0]}"
+        d.mkdir(parents=True)
+        part.drop("site", "run").write_parquet(d / "part.parquet")
+    bad = tmp_path / "res" / "site=1" / "run=99" / "part.parquet"
+    bad.parent.mkdir()
+    bad.write_bytes(b"PAR1 truncated")
+    with caplog.at_level("WARNING", logger="trackaccel"):
+        s = site_statistics(tmp_path / "res", unit="run")
+    assert str(bad) in caplog.text
+    gm = s.filter(pl.col("vehicle_class") == "GM").row(0, named=True)
+    assert gm["n_runs"] == 3 and gm["mean_mm"] == pytest.approx(np.mean([1.6, 1.4, 1.9]))
+    for f in (tmp_path / "res").rglob("*.parquet"):
+        f.write_bytes(b"junk")
+    with pytest.raises(InputError, match="none of the 4 .parquet files"):
+        site_statistics(tmp_path / "res")

@@ -408,7 +408,7 @@ def read_table(path: str | os.PathLike[str], schema: TableSchema) -> pl.DataFram
     except csv.Error as err:
         raise InputError(path, f"unreadable CSV header: {err}", line=1) from None
     names = schema.column_names
-    for i, name in enumerate(names):
+    for _i, name in enumerate(names):
         if name not in header:
             raise InputError(path, f"missing column (expected header: {','.join(names)})", line=1, field=name)
     extra = [h for h in header if h not in names]
@@ -449,7 +449,7 @@ def read_table(path: str | os.PathLike[str], schema: TableSchema) -> pl.DataFram
             if schema.key:
                 k = tuple(data[n][-1] for n in schema.key)
                 if k in seen:
-                    shown = ", ".join(f"{n}={v}" for n, v in zip(schema.key, k))
+                    shown = ", ".join(f"{n}={v}" for n, v in zip(schema.key, k, strict=False))
                     raise InputError(path, f"duplicate key ({shown}); first on line {seen[k]}", line=line, field=schema.key[-1])
                 seen[k] = line
             lines.append(line)

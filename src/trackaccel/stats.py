@@ -225,10 +225,7 @@ def read_results_table(path: str | os.PathLike[str]) -> pl.DataFrame:
         raise InputError(p, "results table not found")
     try:
         if p.is_dir():
-            files = sorted(p.rglob("*.parquet"))
-            if not files:
-                raise InputError(p, "no .parquet files in this folder")
-            df = pl.read_parquet([str(f) for f in files], hive_partitioning=True)
+            df = _read_parquet_folder(p)
         elif p.suffix.lower() == ".csv":
             df = pl.read_csv(p, infer_schema_length=None)
         elif p.suffix.lower() in (".parquet", ".pq"):
@@ -243,6 +240,37 @@ def read_results_table(path: str | os.PathLike[str]) -> pl.DataFrame:
     if df.height == 0:
         raise InputError(p, "empty table (no rows)")
     return df
+
+
+def _read_parquet_folder(folder: Path) -> pl.DataFrame:
+    """Read every ``*.parquet`` under ``folder`` (hive ``key=value`` folders become columns).
+
+    A file that cannot be read is skipped with a warning naming it (a batch continues past a bad
+    file); the folder is an error only if no file can be read.
+    """
+    files = sorted(folder.rglob("*.parquet"))
+    if not files:
+        raise InputError(folder, "no .parquet files in this folder")
+    parts, bad = [], []
+    for f in files:
+        try:
+            df = pl.read_parquet(f)
+        except Exception as err:  # a corrupt or truncated part
+            msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            log.warning("%s: skipped, cannot read Parquet: %s", f, msg)
+            bad.append(f)
+            continue
+        for seg in f.relative_to(folder).parent.parts:
+            key, eq, val = seg.partition("=")
+            if eq and key not in df.columns:
+                lit = int(val) if val.lstrip("-").isdigit() else val
+                df = df.with_columns(pl.lit(lit).alias(key))
+        parts.append(df)
+    if not parts:
+        raise InputError(folder, f"none of the {len(files)} .parquet files could be read")
+    if bad:
+        log.warning("%s: %d of %d Parquet files skipped", folder, len(bad), len(files))
+    return pl.concat(parts, how="diagonal_relaxed")
 
 
 def observations(
@@ -313,12 +341,12 @@ def observations(
         raise InputError(source, "missing vehicle", line=i + line_offset, field=vcol)
 
     if vcol == "vehicle_class":
-        try:
-            classes = [[normalise_class(v)] for v in vs.to_list()]
-        except ParameterError as err:
-            bad_i = next(i for i, v in enumerate(vs.to_list()) if v.strip().lower().replace(" ", "") not in
-                         {"gm", "gmloco", "gmlocomotive", "gmlocomotives", "4228", "aqmh4228", "4247", "aqmh4247", "other", "others"})
-            raise InputError(source, str(err), line=bad_i + line_offset, field=vcol) from None
+        classes = []
+        for i, v in enumerate(vs.to_list()):
+            try:
+                classes.append([normalise_class(v)])
+            except ParameterError as err:
+                raise InputError(source, str(err), line=i + line_offset, field=vcol) from None
     elif vcol == "vehicle":
         classes = [[vehicle_class(v)] for v in vs.to_list()]
     else:

@@ -65,6 +65,11 @@ def stats(table, catalog_dir, site, vehicle, reference_speed, unit, plot_dir, ou
     vehicles or vehicle_class (plus run for --unit run/bogie). Without TABLE the thesis's measured
     table (catalog peak_displacements.csv) is used and the estimates are set beside Table 4.3.
 
+    --json prints a list of rows with the keys site, vehicle, n, mean_mm, sd_mm, at_speed_mm,
+    ci95_mm ([low, high]), slope_mm_per_kmh, reference_speed_kmh and source, and then the
+    remaining columns (n_runs, method, extrapolated, unit, ...). A folder of Parquet files is
+    read file by file; an unreadable file is skipped with a warning naming it.
+
     \b
     Examples:
       trackaccel stats                                  # thesis table vs Table 4.3

@@ -160,6 +160,6 @@ def speed_displacement_grid(
                 legend=False,
             )
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    keep = [(h, lab.split(":")[0].split(" (n=")[0].split(" (")[0]) for h, lab in zip(handles, labels)]
+    keep = [(h, lab.split(":")[0].split(" (n=")[0].split(" (")[0]) for h, lab in zip(handles, labels, strict=False)]
     fig.legend([h for h, _ in keep], [lab for _, lab in keep], loc="outside lower center", ncol=len(keep), fontsize=8)
     return fig
