@@ -536,7 +536,7 @@ class Calibration:
     flag: str | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Catalog:
     """The validated catalog: one polars DataFrame per table (column ``_line`` = CSV line)."""
 
