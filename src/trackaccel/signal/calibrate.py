@@ -273,6 +273,14 @@ def _per_cycle_extremes(x: np.ndarray, phase: np.ndarray) -> tuple[float, float]
     return float(np.median(highs)), float(np.median(lows))
 
 
+def _flat_fraction(at: np.ndarray) -> float:
+    """Fraction of samples at a limit that have a neighbour also at it (flat tops)."""
+    nb = np.zeros_like(at)
+    nb[1:] |= at[:-1]
+    nb[:-1] |= at[1:]
+    return float(np.mean(at & nb))
+
+
 def calibrate(
     record: Record,
     *,
@@ -283,7 +291,7 @@ def calibrate(
     min_cycles: float = 10.0,
     min_amplitude_v: float = 0.02,
     min_r2: float = 0.5,
-    clip_fraction: float = 0.06,
+    clip_fraction: float = 0.01,
     max_distortion: float = 0.05,
     max_asymmetry: float = 0.2,
     min_snr_db: float = 20.0,
@@ -310,8 +318,12 @@ def calibrate(
     min_r2 : float
         Smaller fraction of the variance explained by the half-wave fit: ``tone missing``.
     clip_fraction : float
-        More than this fraction of samples within 0.1 % of the peak-to-peak range of the record's
-        maximum (or minimum): ``clipped`` (failed). A clean sampled sine has about 2 %.
+        More than this fraction of samples in flat runs (two or more consecutive samples) at the
+        record's maximum (or minimum), within 1e-6 of the peak-to-peak range: ``clipped``
+        (failed). A digitiser that saturates returns the same code again and again; a sampled
+        sine has a single sample at its peak per cycle.
+        (Noise added after the clipping hides the flat tops; the fit residual then makes the
+        verdict ``distorted``.)
     max_distortion : float
         Residual RMS over amplitude above this: ``distorted`` (poor).
     max_asymmetry : float
@@ -409,8 +421,8 @@ def calibrate(
     if n_cycles < min_cycles:
         return failed(f"too short ({n_cycles:.1f} cycles of {f:.4g} Hz; need {min_cycles:g})", **values)
     ptp = float(np.ptp(x))
-    at_max = float(np.mean(x >= x.max() - 1e-3 * ptp))
-    at_min = float(np.mean(x <= x.min() + 1e-3 * ptp))
+    at_max = _flat_fraction(x >= x.max() - 1e-6 * ptp)
+    at_min = _flat_fraction(x <= x.min() + 1e-6 * ptp)
     if max(at_max, at_min) > clip_fraction:
         side = "positive" if at_max >= at_min else "negative"
         lvl = x.max() if side == "positive" else x.min()
