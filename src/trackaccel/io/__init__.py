@@ -61,6 +61,9 @@ def register_format(fmt: Format) -> None:
 def detect_format(path: str | os.PathLike[str]) -> str:
     """Name of the format of ``path``: by suffix (confirmed by the sniff), then by content.
 
+    When no sniff recognises the content but the suffix belongs to a format, that format is
+    returned so that its reader reports exactly what is wrong (a single column, a bad line ...).
+
     Raises
     ------
     InputError
@@ -75,6 +78,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     for f in FORMATS.values():
         if f not in by_suffix and f.sniff(p):
             return f.name
+    if by_suffix:
+        # the content fits no format: let the suffix's reader say precisely what is wrong
+        return by_suffix[0].name
     known = "; ".join(f"{f.name} ({' '.join(f.suffixes)})" for f in FORMATS.values())
     raise InputError(p, f"unknown or unreadable record format; known formats: {known}")
 
