@@ -24,7 +24,12 @@ COMMANDS: dict[str, str] = {
     "calibrate": "trackaccel.cli.calibrate:calibrate",
     "process": "trackaccel.cli.process:process",
     "damping": "trackaccel.cli.damping:damping",
+    "run": "trackaccel.cli.run:run",
     "stats": "trackaccel.cli.stats:stats",
+    "report": "trackaccel.cli.report:report",
+    "modes": "trackaccel.cli.modes:modes",
+    "synth": "trackaccel.cli.synth:synth",
+    "accuracy": "trackaccel.cli.accuracy:accuracy",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 

@@ -180,7 +180,11 @@ def plan_run(catalog, run: int) -> RunPlan:
 
 @dataclass(frozen=True)
 class Truth:
-    """The true sleeper motion of a synthetic run [m], [m/s^2] at 32 kHz, positive down."""
+    """The true sleeper motion of a synthetic run [m], [m/s^2] at 32 kHz, positive UP.
+
+    The sleeper's deflection under a bogie is negative; ``bogie_peaks`` give each bogie's own
+    downward peak as a positive magnitude.
+    """
 
     disp: np.ndarray
     acc: np.ndarray
@@ -208,7 +212,9 @@ def truth_for_plan(plan: RunPlan, *, source: str = "beam", kb: float | None = No
         # a response cut by the end of the record leaves its displacement there: keep it at rest
         peaks.append({**b.to_dict(), "peak_down_m": float(np.max(r.disp)),
                       "axle_load_model_t": r.info["axle_load_t"]})
-    return Truth(disp=disp, acc=acc, fs=FS, bogie_peaks=tuple(peaks))
+    # the accelerometer's sensitive axis points up (trackaccel's convention: displacement positive
+    # up, the deflection under load is negative); the responses are computed positive down
+    return Truth(disp=-disp, acc=-acc, fs=FS, bogie_peaks=tuple(peaks))
 
 
 def _run_seed(seed: int, run: int) -> np.random.SeedSequence:
@@ -295,7 +301,7 @@ def _write_truth(path: Path, truth: Truth, meta: dict[str, Any], start: int = 0)
 
 
 def read_truth(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """(time [s], true displacement [m, down], metadata) of a ``.truth.parquet`` file."""
+    """(time [s], true displacement [m, positive up], metadata) of a ``.truth.parquet`` file."""
     import pyarrow.parquet as pq
 
     p = Path(path)
@@ -345,7 +351,7 @@ def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int =
                  history=rec.history, t0=rec.t0)
     meta = {"synthetic": True, "run": run, "site": plan.site, "test": plan.test,
             "speed_kmh": plan.speed_kmh, "seed": int(seed), "noise": noise, "response_source": source,
-            "units": {"time_s": "s", "disp_m": "m (positive down)", "acc_m_s2": "m/s^2 (positive down)"},
+            "units": {"time_s": "s", "disp_m": "m (positive up: deflection is negative)", "acc_m_s2": "m/s^2 (positive up)"},
             "chain": chain.to_dict(), "chain_info": out.info, "true_factor": out.info["true_factor"],
             "bogies": list(truth.bogie_peaks), "kb_n_per_m": None,
             "model": _model_summary(source, plan.site)}
@@ -353,7 +359,7 @@ def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int =
     write_ctran(rec, path, time_decimals=time_decimals, value_digits=value_digits)
     return SynthResult(run=run, kind="run", path=path, truth_path=tpath, n_samples=rec.n,
                        n_clipped=out.n_clipped, true_factor=out.info["true_factor"],
-                       peak_true_mm=float(truth.disp.max() * 1e3), seed=int(seed), noise=noise)
+                       peak_true_mm=float(-truth.disp.min() * 1e3), seed=int(seed), noise=noise)
 
 
 def _model_summary(source: str, site: int) -> dict[str, Any]:

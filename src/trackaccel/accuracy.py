@@ -1,0 +1,257 @@
+"""Accuracy of the displacement against synthetic ground truth (issue 4, item 4).
+
+A study case is one bogie-pair window like the listing's (mid vehicle to mid vehicle: the
+trailing bogie of one vehicle and the leading bogie of the next), cut from a synthetic record of
+four identical vehicles passing the instrumented sleeper (so the sensor roll-off carries the
+history of the bogies before it), at one speed over one site, through the realistic measurement
+chain with its own seed. Every method recovers the peak downward displacement of the window and
+is compared with the truth.
+
+The statistics per method: bias (mean relative error of the peak), spread (its standard
+deviation), mean absolute relative error (MARE), the 2.5/50/97.5 % quantiles; the empirical
+quantiles give each reported peak an interval (:func:`peak_interval`).
+
+References
+----------
+Thesis 4.9 (processing), 4.10 (peak displacements), 4.7 (windows); issue 4.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from trackaccel.errors import ParameterError
+from trackaccel.synth.chain import ChainParams, chain_preset, measure
+from trackaccel.synth.response import BogieSpec, bogie_response
+
+log = logging.getLogger("trackaccel")
+
+FS = 32000.0
+
+#: Vehicles of the study: (label, preset, axle load [t] or None, bogie centres [m], length over
+#: couplers [m]). Lengths are not in the thesis: 18.9 m (GM class) and 17.5 m (four-wheel-bogie
+#: wagons) are documented picks; only the pair spacing and the quiet time at mid vehicle depend
+#: on them.
+VEHICLES: dict[str, tuple[str, float | None, float, float]] = {
+    "gm": ("gm", 19.3, 10.363, 18.9),
+    "aqmh4228": ("aqmh4228", None, 14.935, 17.5),
+    "aqmh4247": ("aqmh4247-14t", 17.43, 14.935, 17.5),
+}
+SPEEDS_KMH: tuple[float, ...] = (60, 70, 80, 90, 100, 110, 120, 130)
+SITES: tuple[int, ...] = (1, 2, 3, 4)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One synthetic window: the measured acceleration, its truth and what is known about it."""
+
+    site: int
+    vehicle: str
+    speed_kmh: float
+    seed: int
+    acc: np.ndarray  # calibrated acceleration of the whole record [m/s^2], positive up
+    truth: np.ndarray  # true displacement [m], positive up
+    window: tuple[int, int]
+    bogie_times_s: tuple[float, float]  # bogie centres from the window start [s]
+    true_peak_mm: float
+    chain: ChainParams
+
+    @property
+    def bogies(self) -> tuple[BogieSpec, BogieSpec]:
+        preset, load, _, _ = VEHICLES[self.vehicle]
+        return (BogieSpec(preset, load), BogieSpec(preset, load))
+
+
+def make_case(site: int, vehicle: str, speed_kmh: float, seed: int, *, noise: str = "realistic",
+              chain: ChainParams | None = None, source: str = "beam", kb: float | None = None,
+              zeta_b: float | None = None, n_vehicles: int = 4, calibration_error: float = 0.0) -> Case:
+    """Synthesise one study window (see the module docstring).
+
+    Parameters
+    ----------
+    site : int
+    vehicle : {"gm", "aqmh4228", "aqmh4247"}
+    speed_kmh : float [km/h]
+    seed : int
+    noise : {"realistic", "low", "none"}
+    chain : ChainParams, optional
+        Overrides ``noise``.
+    source : {"beam", "model"}
+        Simulator of the truth.
+    kb, zeta_b : float, optional
+        Track of the truth (default the thesis's site stiffness and 24 % damping).
+    n_vehicles : int
+        Vehicles in the record (>= 2); the window is between the centres of the last two... of
+        vehicles n-2 and n-1, so the roll-off has seen the earlier bogies.
+    calibration_error : float [-]
+        Relative error of the calibration factor used to turn volts into m/s^2 (0: the true one).
+    """
+    if vehicle not in VEHICLES:
+        raise ParameterError(f"vehicle must be one of {', '.join(VEHICLES)}, got {vehicle!r}")
+    preset, load, bc, length = VEHICLES[vehicle]
+    spec = BogieSpec(preset, load)
+    r = bogie_response(spec, float(speed_kmh), int(site), kb, FS, source, zeta_b)
+    v = speed_kmh / 3.6
+    lead = 0.6  # s of quiet before the first bogie's response
+    t_first = lead - r.t[0]
+    centres = [t_first + bc / 2 / v + k * length / v for k in range(n_vehicles)]
+    times = []
+    for c in centres:
+        times += [c - bc / 2 / v, c + bc / 2 / v]
+    n = int(math.ceil((times[-1] + r.t[-1] + 0.3) * FS))
+    disp = np.zeros(n)
+    acc = np.zeros(n)
+    for tc in times:
+        i0 = int(round((tc + r.t[0]) * FS))
+        disp[i0:i0 + r.t.size] += r.disp
+        acc[i0:i0 + r.t.size] += r.acc
+    disp, acc = -disp, -acc  # positive up
+    ch = chain if chain is not None else chain_preset(noise)
+    out = measure(acc, ch, np.random.SeedSequence([int(seed), int(site), int(speed_kmh), len(vehicle)]))
+    factor = ch.true_factor * (1 + calibration_error)
+    acc_meas = (out.volts - np.median(out.volts[: int(0.3 * FS)])) * factor
+    w0 = int(round(centres[-2] * FS))
+    w1 = int(round(centres[-1] * FS))
+    seg = disp[w0:w1]
+    tb = (times[-3] - centres[-2], times[-2] - centres[-2])
+    return Case(site=site, vehicle=vehicle, speed_kmh=float(speed_kmh), seed=int(seed), acc=acc_meas,
+                truth=disp, window=(w0, w1), bogie_times_s=tb, true_peak_mm=float(-seg.min() * 1e3),
+                chain=ch)
+
+
+# ----------------------------------------------------------------------------------------------
+# methods under study
+# ----------------------------------------------------------------------------------------------
+
+
+def _registry_method(name: str, **params: Any) -> Callable[[Case], float]:
+    import trackaccel.signal.methods_extra  # noqa: F401  (registers the extra methods)
+    from trackaccel.signal.integrate import METHODS, resolve_params
+    from trackaccel.signal.peaks import excursions
+
+    mname, _, p = resolve_params(None, name, **params) if name in _presets() else resolve_params(name, None, **params)
+
+    def run(case: Case) -> float:
+        disp, info = METHODS[mname].func(case.acc, FS, window=case.window, **p)
+        w0, w1 = case.window
+        flat = info.get("flat", case.window)
+        # the peak is searched where the method is meant to be read, inside the window
+        ex = excursions(disp, max(flat[0], w0), min(flat[1], w1))
+        return ex.down_m * 1e3
+
+    return run
+
+
+def _presets() -> dict[str, Any]:
+    from trackaccel.signal.integrate import PRESETS
+
+    return PRESETS
+
+
+def _model_fit(perturb_kb: float = 1.0, zeta_b: float | None = None, source: str = "beam") -> Callable[[Case], float]:
+    from trackaccel.signal.methods_extra import model_fit_displacement
+    from trackaccel.signal.peaks import excursions
+
+    def run(case: Case) -> float:
+        grid = tuple(k * perturb_kb for k in (12e6, 17e6, 24e6, 35e6, 50e6, 70e6))
+        w0, w1 = case.window
+        disp, info = model_fit_displacement(case.acc, FS, window=case.window, bogies=case.bogies,
+                                            speed_kmh=case.speed_kmh, site=case.site, kb_grid=grid,
+                                            zeta_b=zeta_b, t_guess_s=case.bogie_times_s,
+                                            rolloff_hz=case.chain.rolloff_hz,
+                                            rolloff_order=case.chain.rolloff_order, source=source)
+        return excursions(disp, w0, w1).down_m * 1e3
+
+    return run
+
+
+def study_methods() -> dict[str, Callable[[Case], float]]:
+    """The methods compared, by label (thesis preset first)."""
+    return {
+        "thesis (fft, 15 Hz)": _registry_method("thesis"),
+        "fft 5 Hz": _registry_method("fft", highpass_hz=5.0, pad=32000, dc_bins=1, highpass_domain="frequency"),
+        "fft-low (2 Hz, long pads)": _registry_method("fft-low"),
+        "fft 0.5 Hz": _registry_method("fft", highpass_hz=0.5, pad=32000, dc_bins=1, highpass_domain="frequency"),
+        "fft-inverse": _registry_method("fft-inverse"),
+        "quiet (no roll-off correction)": _registry_method("quiet", rolloff_hz=0.0),
+        "quiet": _registry_method("quiet"),
+        "model-fit": _model_fit(),
+        "model-fit, kb grid x0.7, damping 0.12": _model_fit(perturb_kb=0.7, zeta_b=0.12),
+    }
+
+
+@dataclass
+class StudyResult:
+    """Per-window results (one row per case and method) and per-method statistics."""
+
+    rows: list[dict[str, Any]]
+    summary: list[dict[str, Any]]
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Bias, spread, MARE and quantiles of the relative peak error, per method."""
+    out = []
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    for m in methods:
+        e = np.array([r["rel_error"] for r in rows if r["method"] == m])
+        ratio = 1 + e
+        q = np.quantile(e, [0.025, 0.5, 0.975])
+        out.append({"method": m, "n": int(e.size), "bias": float(e.mean()), "spread": float(e.std(ddof=1)) if e.size > 1 else 0.0,
+                    "mare": float(np.abs(e).mean()), "q025": float(q[0]), "median": float(q[1]),
+                    "q975": float(q[2]), "kept_fraction_mean": float(ratio.mean()),
+                    "max_abs": float(np.abs(e).max())})
+    return out
+
+
+def run_study(sites: Iterable[int] = SITES, vehicles: Iterable[str] = tuple(VEHICLES),
+              speeds: Iterable[float] = SPEEDS_KMH, *, seeds: Iterable[int] = (1,), noise: str = "realistic",
+              methods: dict[str, Callable[[Case], float]] | None = None, source: str = "beam",
+              progress: Callable | None = None) -> StudyResult:
+    """Every method on every (site, vehicle, speed, seed) case.
+
+    Returns
+    -------
+    StudyResult
+        ``rows``: site, vehicle, speed_kmh, seed, method, true_peak_mm, est_peak_mm, rel_error.
+    """
+    methods = methods or study_methods()
+    grid = [(s, v, sp, sd) for s in sites for v in vehicles for sp in speeds for sd in seeds]
+    it = grid if progress is None else progress(grid)
+    rows = []
+    for site, veh, sp, sd in it:
+        case = make_case(site, veh, sp, sd, noise=noise, source=source)
+        for label, fn in methods.items():
+            est = fn(case)
+            rows.append({"site": site, "vehicle": veh, "speed_kmh": float(sp), "seed": sd, "method": label,
+                         "noise": noise, "true_peak_mm": case.true_peak_mm, "est_peak_mm": est,
+                         "rel_error": (est - case.true_peak_mm) / case.true_peak_mm})
+    params = {"sites": list(sites), "vehicles": list(vehicles), "speeds_kmh": list(speeds), "seeds": list(seeds),
+              "noise": noise, "source": source, "chain": chain_preset(noise).to_dict()}
+    return StudyResult(rows=rows, summary=summarise(rows), params=params)
+
+
+# ----------------------------------------------------------------------------------------------
+# intervals
+# ----------------------------------------------------------------------------------------------
+
+#: Empirical 2.5 % and 97.5 % quantiles of the relative peak error of each method at realistic
+#: noise, from the study in docs/accuracy.md (filled from the committed study table).
+ERROR_QUANTILES: dict[str, tuple[float, float]] = {}
+
+
+def peak_interval(peak_mm: float, q_lo: float, q_hi: float) -> tuple[float, float]:
+    """Interval for the true peak from a reported one and the method's error quantiles.
+
+    With ``est = true (1 + e)`` and ``q_lo <= e <= q_hi`` for 95 % of windows, the truth lies in
+    ``[est / (1 + q_hi), est / (1 + q_lo)]``.
+    """
+    if not (-1 < q_lo <= q_hi):
+        raise ParameterError(f"need -1 < q_lo <= q_hi, got {q_lo}, {q_hi}")
+    return peak_mm / (1 + q_hi), peak_mm / (1 + q_lo)

@@ -1,0 +1,48 @@
+"""Figures of the displacement accuracy study (:mod:`trackaccel.accuracy`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+
+def error_figure(rows: list[dict[str, Any]], title: str = "Peak displacement error against synthetic truth") -> Figure:
+    """Relative peak error per method (box plot, log-free, clipped at +/-100 % for legibility)
+    and, for each method, its error against speed.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :class:`trackaccel.accuracy.StudyResult` (``method``, ``rel_error``, ``speed_kmh``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fig = Figure(figsize=(11, 8.5))
+    ax1 = fig.add_subplot(2, 1, 1)
+    ax2 = fig.add_subplot(2, 1, 2)
+    data = [np.clip([100 * r["rel_error"] for r in rows if r["method"] == m], -100, 100) for m in methods]
+    ax1.boxplot(data, vert=False, labels=methods, whis=(2.5, 97.5), showfliers=True)
+    ax1.axvline(0, color="k", lw=0.8)
+    for x in (-5, 5):
+        ax1.axvline(x, color="g", lw=0.8, ls="--")
+    ax1.set_xlabel("relative error of the peak downward displacement [%] (clipped at +/-100 %)")
+    ax1.set_title(title)
+    ax1.invert_yaxis()
+    for m in methods:
+        sp = np.array([r["speed_kmh"] for r in rows if r["method"] == m])
+        e = np.array([100 * r["rel_error"] for r in rows if r["method"] == m])
+        us = np.unique(sp)
+        ax2.plot(us, [np.median(e[sp == u]) for u in us], marker="o", label=m)
+    ax2.axhline(0, color="k", lw=0.8)
+    ax2.set_ylim(-100, 100)
+    ax2.set_xlabel("speed [km/h]")
+    ax2.set_ylabel("median relative error [%]")
+    ax2.legend(fontsize=7, ncol=2)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,382 @@
+"""Better displacement methods than the thesis's 15 Hz route, registered on import.
+
+The sleeper's deflection under a bogie is one-sided and lasts a few tenths of a second: most of
+it lies below 10 Hz and its mean is not zero, so any high-pass takes part of it away. These
+methods recover it from the record instead of filtering it out.
+
+``quiet``
+    Integration constrained by the record's quiet stretches. The section is cut so that the
+    sleeper is at rest at both ends (the listing's windows run from mid vehicle to mid vehicle;
+    a whole run starts and ends with no train). The mean acceleration is removed; the sensor's
+    own low-frequency roll-off (a Butterworth high-pass of known corner and order, from the
+    charge amplifier's data) is undone by its exact inverse filter; the result is integrated
+    twice (trapezoid). The unknown initial state of the roll-off (``order`` values), the unknown
+    initial velocity and displacement, and the residual offset make the error a polynomial in
+    time of degree ``order + 2``, which is fitted to the two quiet stretches (where the true
+    displacement is zero) and removed. No high-pass is applied.
+``fft-inverse``
+    The FFT route with the roll-off undone by a regularised (Tikhonov) inverse
+    ``H* / (|H|^2 + lam^2)`` and a low high-pass corner: the frequency-domain counterpart of
+    ``quiet`` for records without quiet stretches.
+``model-fit``
+    Estimation through the model: per bogie, simulated sleeper accelerations (through the same
+    roll-off) are fitted to the measured acceleration in the band where it is reliable (default
+    2-30 Hz, zero-phase band-pass on both), over a grid of ballast stiffness with the load scale
+    and the passing time free; the displacement is read off the fitted model. Needs the
+    vehicle(s), speed and site. **Inverse crime**: on synthetic data made by the same model it
+    is flattered; its robustness is measured with a perturbed model (different kb and damping)
+    in :mod:`trackaccel.accuracy`.
+
+References
+----------
+Thesis 4.9 (the FFT route these improve on) and 4.11 (the model); Tikhonov regularisation of
+deconvolution as in e.g. Hansen, *Discrete Inverse Problems* (SIAM 2010), ch. 4.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import signal as sps
+from scipy.integrate import cumulative_trapezoid
+
+from trackaccel.errors import ParameterError
+from trackaccel.signal.integrate import PRESETS, fft_double_integrate, register_method
+
+Window = tuple[int, int] | None
+
+
+def _section(n: int, window: Window) -> tuple[int, int]:
+    start, stop = (0, n) if window is None else (int(window[0]), int(window[1]))
+    if not (0 <= start < stop <= n):
+        raise ParameterError(f"window {start}:{stop} samples lies outside the record (0:{n})")
+    return start, stop
+
+
+def rolloff_inverse_sos(fs: float, corner_hz: float, order: int) -> np.ndarray:
+    """SOS of the exact inverse of the digital Butterworth high-pass ``(order, corner_hz)``.
+
+    The high-pass has ``order`` zeros at z = 1, so the inverse has poles there (integrators):
+    stable only over a finite section, where its unknown start state is a polynomial.
+    """
+    z, p, k = sps.butter(order, corner_hz, btype="highpass", fs=fs, output="zpk")
+    return sps.zpk2sos(p, z, 1.0 / k)
+
+
+def undo_rolloff(acc: np.ndarray, fs: float, corner_hz: float, order: int) -> np.ndarray:
+    """Apply the exact inverse of the sensor's roll-off high-pass from rest (see above)."""
+    if order <= 0 or corner_hz <= 0:
+        return np.asarray(acc, dtype=float).copy()
+    return sps.sosfilt(rolloff_inverse_sos(fs, corner_hz, order), acc)
+
+
+def quiet_integrate(
+    acc: np.ndarray,
+    fs: float,
+    *,
+    window: Window = None,
+    quiet_s: float = 0.03,
+    rolloff_hz: float = 1.0,
+    rolloff_order: int = 2,
+    poly_degree: int | None = None,
+    keep_stages: bool = False,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Displacement by double integration constrained to zero over the section's quiet ends.
+
+    Parameters
+    ----------
+    acc : ndarray [m/s^2]
+        Acceleration (positive up).
+    fs : float [Hz]
+    window : (int, int), optional
+        Section [samples] whose first and last ``quiet_s`` seconds the sleeper is at rest in.
+        Default the whole record. Outside the section the result is zero.
+    quiet_s : float [s]
+        Length of each quiet stretch (default 0.03 s: at 130 km/h the nearest axle of a wagon
+        at mid vehicle stays > 5 m, i.e. > 6 / beta, from the sleeper over the stretch).
+    rolloff_hz : float [Hz]
+        Corner of the sensor/charge-amplifier roll-off to undo (0 = leave it).
+    rolloff_order : int
+        Order of that Butterworth high-pass.
+    poly_degree : int, optional
+        Degree of the polynomial fitted to the quiet stretches; default 3 (for a 2nd-order
+        roll-off: its start state, initial velocity and displacement; without the correction the
+        cubic also takes up part of the roll-off's distortion). Two short stretches fix value and slope at each end, so a degree above 3
+        is not identifiable (``(t^2 - 1)^2`` vanishes there with its slope).
+    keep_stages : bool
+
+    Returns
+    -------
+    disp : ndarray [m]
+    info : dict
+        ``window``, ``flat`` (the section between the quiet stretches), ``nfft`` None, and the
+        RMS of the fitted residual over the quiet stretches ``quiet_rms_m``.
+
+    References
+    ----------
+    Thesis 4.9 (double integration); the sleeper at rest before and after a bogie, 4.7.
+    """
+    acc = np.asarray(acc, dtype=float)
+    n = acc.size
+    start, stop = _section(n, window)
+    q = int(round(quiet_s * fs))
+    if q < 2 or 2 * q >= stop - start:
+        raise ParameterError(
+            f"quiet stretches of {quiet_s} s ({q} samples each) do not fit in the section of "
+            f"{stop - start} samples")
+    deg = 3 if poly_degree is None else int(poly_degree)
+    if not 0 <= deg <= 8:
+        raise ParameterError(f"poly_degree must be 0-8, got {deg}")
+    a = acc[start:stop] - acc[start:stop].mean()  # offset: the section starts and ends at rest
+    a_true = undo_rolloff(a, fs, rolloff_hz, rolloff_order) if rolloff_hz else a
+    dt = 1.0 / fs
+    v = cumulative_trapezoid(a_true, dx=dt, initial=0.0)
+    d = cumulative_trapezoid(v, dx=dt, initial=0.0)
+    m = stop - start
+    tt = (np.arange(m) - m / 2) / (m / 2)  # scaled to [-1, 1] for conditioning
+    qi = np.r_[0:q, m - q:m]
+    coef = np.polynomial.polynomial.polyfit(tt[qi], d[qi], deg)
+    d_fit = d - np.polynomial.polynomial.polyval(tt, coef)
+    disp = np.zeros(n)
+    disp[start:stop] = d_fit
+    info: dict[str, Any] = {"nfft": None, "window": (start, stop), "flat": (start + q, stop - q),
+                            "quiet_rms_m": float(np.sqrt(np.mean(d_fit[qi] ** 2))), "poly_degree": deg}
+    if keep_stages:
+        info["stages"] = {"rolloff_undone": a_true, "raw_displacement": d}
+    return disp, info
+
+
+def fft_inverse_integrate(
+    acc: np.ndarray,
+    fs: float,
+    *,
+    window: Window = None,
+    taper: int = 2000,
+    pad: int = 32000,
+    detrend: str = "endpoints",
+    rolloff_hz: float = 1.0,
+    rolloff_order: int = 2,
+    reg: float = 0.05,
+    highpass_hz: float = 0.5,
+    order: int = 4,
+    keep_stages: bool = False,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """FFT double integration with the sensor roll-off undone by a regularised inverse.
+
+    The thesis's steps (:func:`~trackaccel.signal.integrate.fft_double_integrate`) with its
+    high-pass moved down to ``highpass_hz`` (applied in the frequency domain, exactly zero
+    phase) and the spectrum multiplied by ``conj(H) / (|H|^2 + reg^2)``, H the analog
+    Butterworth roll-off ``(rolloff_order, rolloff_hz)``.
+
+    Parameters
+    ----------
+    acc : ndarray [m/s^2]
+    fs : float [Hz]
+    window, taper, pad, detrend, order
+        As in the thesis route (``pad`` longer by default: 1 s each side).
+    rolloff_hz : float [Hz]
+    rolloff_order : int
+    reg : float [-]
+        Tikhonov parameter: the inverse gain is capped near ``1 / (2 reg)`` where |H| ~ reg.
+    highpass_hz : float [Hz]
+        Zero-phase high-pass corner (-6 dB) of the result.
+
+    Returns
+    -------
+    disp : ndarray [m]
+    info : dict
+    """
+    if reg <= 0:
+        raise ParameterError(f"reg must be > 0, got {reg}")
+    from trackaccel.signal.integrate import _prepare, flat_region
+    from trackaccel.signal.filters import highpass_gain_zero_phase
+
+    a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend)
+    spec = np.fft.rfft(padded)
+    f = np.fft.rfftfreq(nfft, 1.0 / fs)
+    if rolloff_hz > 0 and rolloff_order > 0:
+        b, a = sps.butter(rolloff_order, 2 * np.pi * rolloff_hz, btype="highpass", analog=True)
+        _, h = sps.freqs(b, a, worN=2 * np.pi * f)
+        spec = spec * np.conj(h) / (np.abs(h) ** 2 + reg**2)
+    dspec = np.zeros_like(spec)
+    dspec[1:] = spec[1:] / (-((2 * np.pi * f[1:]) ** 2))
+    if highpass_hz > 0:
+        dspec = dspec * highpass_gain_zero_phase(f, highpass_hz, order)
+    raw = np.fft.irfft(dspec, nfft)
+    disp = raw[lead:lead + a2.size].copy()
+    info = {"nfft": nfft, "window": sec, "flat": flat_region(sec, int(taper))}
+    if keep_stages:
+        info["stages"] = {"detrended": a1, "window": w, "windowed": a2, "freq_hz": f,
+                          "acc_spectrum": np.abs(np.fft.rfft(padded)) / nfft,
+                          "disp_spectrum": np.abs(dspec) / nfft, "raw_displacement": disp}
+    return disp, info
+
+
+# ----------------------------------------------------------------------------------------------
+# model fit
+# ----------------------------------------------------------------------------------------------
+
+
+def _bandpass(x: np.ndarray, fs: float, lo: float, hi: float) -> np.ndarray:
+    sos = sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    return sps.sosfiltfilt(sos, x)
+
+
+def model_fit_displacement(
+    acc: np.ndarray,
+    fs: float,
+    *,
+    window: Window = None,
+    bogies: tuple = (),
+    speed_kmh: float = 100.0,
+    site: int = 1,
+    kb_grid: tuple[float, ...] = (12e6, 17e6, 24e6, 35e6, 50e6, 70e6),
+    zeta_b: float | None = None,
+    band_hz: tuple[float, float] = (2.0, 30.0),
+    rolloff_hz: float = 1.0,
+    rolloff_order: int = 2,
+    t_guess_s: tuple[float, ...] = (),
+    search_s: float = 0.08,
+    source: str = "beam",
+    keep_stages: bool = False,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Displacement read off the model fitted to the measured acceleration.
+
+    For each ballast stiffness of ``kb_grid``: each bogie's simulated sleeper acceleration
+    (:func:`trackaccel.synth.response.bogie_response`) is passed through the roll-off and the
+    band-pass; its passing time is found by cross-correlation within ``search_s`` of the guess
+    (default: bogies equally spaced in the section); the load scales are fitted by linear least
+    squares. The stiffness with the smallest band residual wins (refined by a parabola through
+    the neighbouring grid points in log kb); the displacement is the fitted sum of the bogies'
+    simulated displacements.
+
+    Parameters
+    ----------
+    acc : ndarray [m/s^2]
+        Acceleration, positive up.
+    fs : float [Hz]
+    window : (int, int), optional
+        Section [samples].
+    bogies : tuple of BogieSpec or of (preset, axle_load_t)
+        The bogies in the section, in passing order (required).
+    speed_kmh : float [km/h]
+    site : int
+        Sets the defect of the simulated runs.
+    kb_grid : tuple of float [N/m]
+    zeta_b : float, optional
+        Ballast damping ratio of the model (default the model's).
+    band_hz : (float, float) [Hz]
+        Band where the measured acceleration is trusted.
+    rolloff_hz, rolloff_order
+        The sensor roll-off applied to the simulated accelerations.
+    t_guess_s : tuple of float [s], optional
+        Guessed passing time of each bogie centre from the section start.
+    search_s : float [s]
+        Half-width of the passing-time search.
+    source : {"beam", "model"}
+        Simulator of the templates.
+
+    Returns
+    -------
+    disp : ndarray [m]
+    info : dict
+        ``kb_fit_n_per_m``, ``scales``, ``t_fit_s``, ``band_rms_residual``.
+    """
+    from trackaccel.synth.response import BogieSpec, bogie_response
+
+    if not bogies:
+        raise ParameterError("model-fit needs the bogies in the section (bogies=...)")
+    specs = [b if isinstance(b, BogieSpec) else BogieSpec(str(b[0]), None if b[1] is None else float(b[1]))
+             for b in bogies]
+    acc = np.asarray(acc, dtype=float)
+    n = acc.size
+    start, stop = _section(n, window)
+    m = stop - start
+    lo, hi = band_hz
+    if not 0 < lo < hi < fs / 2:
+        raise ParameterError(f"band_hz must satisfy 0 < low < high < fs/2, got {band_hz!r}")
+    y = _bandpass(acc - acc[start:stop].mean(), fs, lo, hi)[start:stop]
+    if not t_guess_s:
+        t_guess_s = tuple((i + 0.5) * m / fs / len(specs) for i in range(len(specs)))
+    if len(t_guess_s) != len(specs):
+        raise ParameterError("t_guess_s needs one time per bogie")
+    hp = sps.butter(rolloff_order, rolloff_hz, btype="highpass", fs=fs, output="sos") if rolloff_hz > 0 else None
+
+    def place(full: np.ndarray, first: int) -> np.ndarray:
+        """``full`` (a template) with its first sample at section index ``first``, cut to the section."""
+        out = np.zeros(m)
+        j0, j1 = max(first, 0), min(first + full.size, m)
+        if j1 > j0:
+            out[j0:j1] = full[j0 - first:j1 - first]
+        return out
+
+    def fit_for_kb(kb):
+        temps = []
+        for spec in specs:
+            r = bogie_response(spec, float(speed_kmh), int(site), float(kb), float(fs), source, zeta_b)
+            a_t = -np.asarray(r.acc)  # responses are positive down; records positive up
+            pad = int(fs)  # room for the roll-off and the band-pass to act before and after
+            a_t = np.r_[np.zeros(pad), a_t, np.zeros(pad)]
+            if hp is not None:
+                a_t = sps.sosfilt(hp, a_t)
+            temps.append((_bandpass(a_t, fs, lo, hi), int(round(r.t[0] * fs)) - pad,
+                          -np.asarray(r.disp), int(round(r.t[0] * fs))))
+        ks = [int(round(tg * fs)) for tg in t_guess_s]
+        s = np.ones(len(specs))
+        for _sweep in range(3):  # coordinate descent: align each bogie to what the others leave
+            for b, (a_b, i_r0, _, _) in enumerate(temps):
+                others = sum(s[j] * place(temps[j][0], ks[j] + temps[j][1]) for j in range(len(specs)) if j != b)
+                resid = y - others if len(specs) > 1 else y
+                c = sps.correlate(resid, a_b, mode="full", method="fft")
+                lags = np.arange(-(a_b.size - 1), m)  # section index of the template's first sample
+                centre = lags - i_r0
+                ok = np.abs(centre / fs - t_guess_s[b]) <= search_s
+                if ok.any():
+                    ks[b] = int(centre[ok][np.argmax(c[ok])])
+            A = np.column_stack([place(t[0], k + t[1]) for t, k in zip(temps, ks)])
+            s, *_ = np.linalg.lstsq(A, y, rcond=None)
+        res = float(np.sqrt(np.mean((y - A @ s) ** 2)))
+        D = np.column_stack([place(t[2], k + t[3]) for t, k in zip(temps, ks)])
+        return res, s, [k / fs for k in ks], D
+
+    results = [fit_for_kb(kb) for kb in kb_grid]
+    res = np.array([r[0] for r in results])
+    i = int(np.argmin(res))
+    kb_fit = float(kb_grid[i])
+    if 0 < i < len(kb_grid) - 1:
+        x = np.log(np.asarray(kb_grid[i - 1:i + 2], dtype=float))
+        cpar = np.polyfit(x, res[i - 1:i + 2], 2)
+        if cpar[0] > 0:
+            xv = -cpar[1] / (2 * cpar[0])
+            if x[0] <= xv <= x[2]:
+                kb_fit = float(math.exp(xv))
+                results_fit = fit_for_kb(kb_fit)
+                if results_fit[0] <= res[i]:
+                    results = results + [results_fit]
+                    i = len(results) - 1
+    best = results[i]
+    _, s, times, D = best
+    disp = np.zeros(n)
+    disp[start:stop] = D @ s
+    info = {"nfft": None, "window": (start, stop), "flat": (start, stop), "kb_fit_n_per_m": kb_fit,
+            "scales": [float(v) for v in s], "t_fit_s": [float(t) for t in times],
+            "band_rms_residual": float(best[0]), "source": source}
+    return disp, info
+
+
+register_method("quiet", quiet_integrate,
+                "double integration pinned to zero over the quiet ends, sensor roll-off undone")
+register_method("fft-inverse", fft_inverse_integrate,
+                "FFT route with the sensor roll-off regularised-inverted and a 0.5 Hz high-pass")
+register_method("model-fit", model_fit_displacement,
+                "model fitted to the acceleration in its reliable band; displacement read off the model")
+
+PRESETS.setdefault("fft-low", {"method": "fft", "detrend": "endpoints", "taper": 2000, "pad": 32000,
+                               "dc_bins": 1, "highpass_hz": 2.0, "order": 4, "highpass_domain": "frequency"})
+PRESETS.setdefault("fft-inverse", {"method": "fft-inverse", "taper": 2000, "pad": 32000, "rolloff_hz": 1.0,
+                                   "rolloff_order": 2, "reg": 0.05, "highpass_hz": 0.5, "order": 4})
+PRESETS.setdefault("quiet", {"method": "quiet", "quiet_s": 0.03, "rolloff_hz": 1.0, "rolloff_order": 2})
+
+_unused = fft_double_integrate
