@@ -1,0 +1,310 @@
+"""Gather a site report's inputs from the files the pipeline writes (and the shipped data).
+
+:func:`gather_site_inputs` returns the keyword arguments of
+:func:`~trackaccel.report.build.build_site_report`:
+
+* ``catalog``: :func:`trackaccel.catalog.load_catalog` of ``catalog``;
+* ``calibrations``: every tone record of the site's calibration runs in ``records``, calibrated by
+  :func:`trackaccel.signal.calibrate.calibrate` (gain 1000, the catalog's accelerometer factor);
+  Table 4.2's row for each test day that has no tone record;
+* ``runs``: every other record of the site in ``records``, converted by the day's factor and
+  double-integrated by :func:`trackaccel.signal.integrate.displacement` (default preset), per
+  bogie window of the catalog when the record is a whole run, or as its own window when the
+  record says which window it is (``meta.extra.letter``);
+* ``damping``: the thesis's free-vibration peaks of the site (Tables 4.5/4.6) and any free
+  vibration found in the run records (a record without one is skipped, not an error);
+* ``stats``: :func:`trackaccel.stats.site_statistics` of the measured table and, when present, of
+  the batch results table (``results_table``);
+* ``fit``: a TOML written by ``trackaccel fit --out`` or a JSON of ``trackaccel fit --json``;
+* ``settlement``: a JSON of ``trackaccel settlement --json``.
+
+A record that cannot be read or processed is reported (logged, and listed in the report's notes)
+and skipped: the report is still built.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from trackaccel.errors import InputError, TrackaccelError
+from trackaccel.report.inputs import DampingEstimate, RunResult, SiteStats, ToneCalibration
+
+log = logging.getLogger("trackaccel")
+
+_RUN_RE = re.compile(r"^[Rr](\d{2,3})(?!\d)")
+RECORD_SUFFIXES = (".txt", ".dat", ".asc", ".csv", ".tsv", ".mat", ".parquet", ".pq")
+
+
+def _run_of(path: Path) -> int | None:
+    m = _RUN_RE.match(path.name)
+    return int(m.group(1)) if m else None
+
+
+def site_record_files(records: str | os.PathLike[str], catalog: Any, site: int) -> list[Path]:
+    """Record files in ``records`` (not recursive) whose name starts with a run of ``site`` (``R97Z.txt``)."""
+    folder = Path(records)
+    if not folder.is_dir():
+        return []
+    site_runs = set(catalog.runs.filter(pl.col("site") == site)["run"].to_list())
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.is_file() and p.suffix.lower() in RECORD_SUFFIXES and _run_of(p) in site_runs:
+            out.append(p)
+    return out
+
+
+def _accelerometer_factor(catalog: Any, test: int) -> float:
+    rows = catalog.calibration.filter(pl.col("test") == test)
+    if rows.height:
+        return float(rows["accelerometer_factor"][0])
+    # test 4 has no Table 4.2 row: the same accelerometers, so the other days' factor
+    vals = catalog.calibration["accelerometer_factor"].unique().to_list()
+    return float(vals[0]) if len(vals) == 1 else 1.0
+
+
+def _tone_calibration(rec: Any, path: Path, catalog: Any) -> ToneCalibration:
+    from trackaccel.signal.calibrate import calibrate
+
+    run = int(rec.meta.run if rec.meta.run is not None else _run_of(path))
+    info = catalog.run(run)
+    test = int(info["test"])
+    acc_f = _accelerometer_factor(catalog, test)
+    res = calibrate(rec, gain=1000.0, accelerometer_factor=acc_f)
+    quality = {"good": "ok", "poor": "warning"}.get(res.quality, res.quality)
+    return ToneCalibration(
+        test=test, run=run, date=str(info["date"]), channel=rec.meta.channel, factor=float(res.calibration_factor),
+        positive_peak_v=float(res.positive_peak_v), negative_peak_v=float(res.negative_peak_v),
+        accelerometer_factor=acc_f, gain=1000.0, quality=quality, reasons=tuple(res.reasons),
+        tone_frequency_hz=float(res.tone_frequency_hz), samples=np.asarray(rec.samples), fs=rec.fs, t0=rec.t0,
+        source=str(path), origin="tone record", params=dict(res.parameters),
+    )
+
+
+def _is_tone(rec: Any, catalog: Any) -> bool:
+    kind = str((rec.meta.extra or {}).get("kind", ""))
+    if "tone" in kind.lower():
+        return True
+    try:
+        return bool(catalog.run(int(rec.meta.run))["is_calibration"]) if rec.meta.run is not None else False
+    except TrackaccelError:
+        return False
+
+
+def _factor_for(test: int, calibrations: list[ToneCalibration]) -> tuple[float | None, str]:
+    usable = [c for c in calibrations if c.test == test and c.quality != "failed"]
+    tone = [c for c in usable if c.origin == "tone record"]
+    pick = tone or usable
+    if not pick:
+        return None, ""
+    return float(np.mean([c.factor for c in pick])), f"{pick[0].origin} run {pick[0].run}"
+
+
+def _run_results(rec: Any, path: Path, catalog: Any, factor: float, factor_src: str) -> list[RunResult]:
+    from trackaccel.signal.integrate import displacement
+
+    run = int(rec.meta.run if rec.meta.run is not None else _run_of(path))
+    info = catalog.run(run)
+    ch = rec.meta.channel
+    # the catalog's position is the full one ("S2 Sleeper @ rail foot after dip"); the record's as fallback
+    position = str((info.get(f"channel{ch}_position") if ch in (15, 16) else None) or rec.meta.position or "")
+    extra = rec.meta.extra or {}
+    letter = extra.get("letter")
+    try:
+        wins = catalog.windows_for_run(run)
+    except TrackaccelError:
+        wins = None
+    segments: list[tuple[str | None, str, tuple[int, int] | None]] = []
+    if letter:
+        veh = ""
+        if wins is not None:
+            w = wins.filter(pl.col("letter") == letter)
+            veh = str(w["vehicles"][0]) if w.height else ""
+        segments.append((str(letter), veh or str(extra.get("vehicle", "")), None))
+    elif wins is not None and rec.n >= int(wins["end_sample"].max()):
+        for w in wins.iter_rows(named=True):
+            segments.append((w["letter"], w["vehicles"], (int(w["start_sample"]), int(w["end_sample"]))))
+    else:
+        segments.append((None, str(extra.get("vehicle", "")), None))
+    out = []
+    for letter_, veh, win in segments:
+        res = displacement(rec, factor=factor, window=win)
+        d = np.asarray(res.record.samples) * 1000.0
+        t = res.record.time
+        if win is not None:
+            d, t = d[win[0]:win[1]], t[win[0]:win[1]]
+        step = max(1, d.size // 4000)  # enough points for a plot, a small PNG
+        out.append(RunResult(
+            run=run, window=letter_, vehicles=veh, speed_kmh=info.get("speed_kmh"), channel=ch, position=position,
+            peak_down_mm=res.peak_down_mm, peak_up_mm=res.peak_up_mm, peak_displacement_mm=res.peak_displacement_mm,
+            calibration_factor=factor, method=f"{res.method} ({res.preset or 'custom'})",
+            params={"method": res.method, "preset": res.preset, "factor_from": factor_src,
+                    **{k: v for k, v in res.params.items() if isinstance(v, (int, float, str, bool))}},
+            time_s=t[::step], displacement_mm=d[::step], source=str(path),
+            synthetic=bool(extra.get("synthetic", False)),
+            truth_peak_mm=_float_or_none(extra.get("truth_peak_down_mm")) if letter_ == letter else None,
+        ))
+    return out
+
+
+def _float_or_none(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if np.isfinite(f) else None
+
+
+def thesis_damping(catalog: Any, site: int) -> list[DampingEstimate]:
+    """Tables 4.5 and 4.6 of the site as :class:`DampingEstimate` (thesis convention shown beside)."""
+    from trackaccel.signal.damping import damping_from_peaks
+
+    peaks = catalog.damping_peaks.filter(pl.col("site") == site)
+    out = []
+    for (table, run, n), grp in peaks.group_by(["table", "run", "n_cycles"], maintain_order=True):
+        pairs = [(float(a), float(b)) for a, b in zip(grp["peak_1st_x0_v"], grp["peak_3rd_x2_v"], strict=True)]
+        res = damping_from_peaks(pairs, int(n))
+        out.append(DampingEstimate(label=f"{table}", run=int(run), result=res, source=str(catalog.file("damping_peaks"))))
+    return out
+
+
+def _load_optional(path: str | os.PathLike[str] | None, what: str) -> tuple[dict[str, Any] | None, str]:
+    if path is None:
+        return None, ""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(p, f"{what} file not found")
+    try:
+        if p.suffix.lower() == ".toml":
+            import tomllib
+
+            d = tomllib.loads(p.read_text(encoding="utf-8"))
+            d = d.get("fit", d) if what == "fit" else d
+        else:
+            d = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(p, f"not a readable {what} file: {exc}") from None
+    if not isinstance(d, dict):
+        raise InputError(p, f"{what} file does not hold a table/object")
+    return d, str(p)
+
+
+def gather_site_inputs(
+    site: int,
+    *,
+    catalog: str | os.PathLike[str] | Any = "raw/catalog",
+    records: str | os.PathLike[str] | None = "raw/records",
+    results_table: str | os.PathLike[str] | None = None,
+    fit: str | os.PathLike[str] | None = None,
+    settlement: str | os.PathLike[str] | None = None,
+    with_stats: bool = True,
+) -> dict[str, Any]:
+    """The inputs of :func:`~trackaccel.report.build.build_site_report` for ``site``, from files.
+
+    Parameters
+    ----------
+    site : int
+    catalog : path or Catalog
+        The catalog folder (default ``raw/catalog``) or a loaded catalog.
+    records : path, optional
+        Folder of records (tone and run records named ``R<run>...``); None skips records.
+    results_table : path, optional
+        A batch results table (Parquet/CSV, or a partitioned folder) for the site statistics.
+    fit : path, optional
+        ``trackaccel fit --out`` TOML or ``--json`` output.
+    settlement : path, optional
+        ``trackaccel settlement --json`` output.
+    with_stats : bool
+        Compute the site statistics from the measured table (and ``results_table``).
+
+    Returns
+    -------
+    dict
+        ``catalog``, ``calibrations``, ``runs``, ``damping``, ``stats``, ``fit``, ``settlement``,
+        ``fit_source``, ``settlement_source``, ``skipped`` (list of one-line problems).
+    """
+    from trackaccel.catalog import Catalog, load_catalog
+    from trackaccel.io import read
+    from trackaccel.report.sections import thesis_calibrations
+    from trackaccel.signal.damping import analyse_record
+
+    cat = catalog if isinstance(catalog, Catalog) else load_catalog(catalog)
+    skipped: list[str] = []
+    tones: list[ToneCalibration] = []
+    run_recs: list[tuple[Any, Path]] = []
+    for p in site_record_files(records, cat, site) if records is not None else []:
+        try:
+            rec = read(p)
+            if _is_tone(rec, cat):
+                tones.append(_tone_calibration(rec, p, cat))
+            else:
+                run_recs.append((rec, p))
+        except TrackaccelError as err:
+            log.warning("report: skipping %s: %s", p, err)
+            skipped.append(f"{p}: {err}")
+    covered = {c.test for c in tones}
+    calibrations = tones + [c for c in thesis_calibrations(site, cat) if c.test not in covered]
+    runs: list[RunResult] = []
+    damping = thesis_damping(cat, site)
+    for rec, p in run_recs:
+        try:
+            test = int(cat.run(int(rec.meta.run if rec.meta.run is not None else _run_of(p)))["test"])
+            factor, fsrc = _factor_for(test, calibrations)
+            if factor is None:
+                raise InputError(p, f"no calibration for test {test}: no tone record and no Table 4.2 row")
+            runs.extend(_run_results(rec, p, cat, factor, fsrc))
+        except TrackaccelError as err:
+            log.warning("report: skipping %s: %s", p, err)
+            skipped.append(f"{p}: {err}")
+            continue
+        try:
+            res = analyse_record(rec)
+            damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=str(p),
+                                           samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
+        except TrackaccelError as err:
+            log.info("report: no damping estimate from %s: %s", p, err)
+    stats = None
+    if with_stats:
+        stats = site_stats(cat, site, results_table)
+    fit_d, fit_src = _load_optional(fit, "fit")
+    st_d, st_src = _load_optional(settlement, "settlement")
+    return {
+        "catalog": cat,
+        "calibrations": calibrations,
+        "runs": runs,
+        "damping": damping,
+        "stats": stats,
+        "fit": fit_d,
+        "settlement": st_d,
+        "fit_source": fit_src,
+        "settlement_source": st_src,
+        "skipped": skipped,
+    }
+
+
+def site_stats(cat: Any, site: int, results_table: str | os.PathLike[str] | None = None) -> SiteStats:
+    """Site statistics of ``site`` from the measured table, or from a results table when given."""
+    from trackaccel.stats import (
+        compare_with_table_4_3,
+        cork_block_maxima,
+        load_observations,
+        site_statistics,
+    )
+
+    source: Any = cat if results_table is None else results_table
+    rows = site_statistics(source)
+    obs, src = load_observations(source)
+    return SiteStats(
+        rows=rows.filter(pl.col("site") == site),
+        observations=obs.filter(pl.col("site") == site),
+        comparison=compare_with_table_4_3(rows, cat),
+        cork=cork_block_maxima(cat, site),
+        source=f"{src} (unit of observation: per-run maximum of each class)",
+    )
