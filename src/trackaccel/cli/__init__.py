@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "modes": "trackaccel.cli.modes:modes",
     "synth": "trackaccel.cli.synth:synth",
     "accuracy": "trackaccel.cli.accuracy:accuracy",
+    "modes": "trackaccel.cli.modes:modes",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 
