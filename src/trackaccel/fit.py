@@ -633,9 +633,9 @@ def peak_displacement_mm(params: Any) -> float:
     -------
     float [mm], positive downwards
     """
-    from trackaccel.model import simulate
+    from trackaccel.model.simulate import simulate
 
-    res = simulate(params)
+    res = simulate(params, energy=False)
     return abs(float(res.peak_sleeper_displacement_mm))
 
 

@@ -445,15 +445,23 @@ class RunEnergy:
     ----------
     energy_j : ndarray, shape (n_sleepers, 2) [J]
         Energy dissipated in each ballast damper (sleeper, rail A/B) during the run, in the
-        *track* frame (a reverse run is flipped back, so index i is the same sleeper).
+        *track* frame (the model returns a reverse run flipped back, so index i is the same
+        physical sleeper in both directions).
     peak_sleeper_displacement_mm : float [mm]
+        Of the rail-seat node nearest the defect (model centre without one), defect rail.
     peak_contact_force_kn : float [kN]
+    report_sleeper : int
+        Index of that sleeper (track frame).
+    defect_rail : int
+        0 (rail A) or 1 (rail B).
     wall_time_s : float [s]
     """
 
     energy_j: np.ndarray
     peak_sleeper_displacement_mm: float
     peak_contact_force_kn: float
+    report_sleeper: int
+    defect_rail: int
     wall_time_s: float
 
 
@@ -470,23 +478,22 @@ def run_energy(params: Any) -> RunEnergy:
 
     References
     ----------
-    Thesis section 5.1 and listing TRENG3 (energy = trapezoidal integral of c_b v^2 per damper).
+    Thesis section 5.1 and listing TRENG3 (energy = trapezoidal integral of c_b v^2 per damper,
+    evaluated by the model at every integration step).
     """
-    from trackaccel.model import simulate
+    from trackaccel.model.simulate import simulate
 
     t0 = time.perf_counter()
-    res = simulate(params)
-    e = np.asarray(res.ballast_energy_j, dtype=float).reshape(params.track.n_sleepers, 2)
-    if params.run.direction == "reverse":
-        # the model runs reverse by mirroring the defect about its centre; flip back so sleeper i
-        # is the same physical sleeper in both directions
-        e = e[::-1].copy()
+    res = simulate(params, energy=False)  # the whole-system balance is not needed here
+    e = np.asarray(res.ballast_energy, dtype=float).reshape(params.track.n_sleepers, 2)
     if not np.all(np.isfinite(e)):
         raise ModelError(f"model gave non-finite ballast energy for {params.vehicle.name} at {params.run.speed_kmh:g} km/h")
     return RunEnergy(
-        energy_j=e,
+        energy_j=e.copy(),
         peak_sleeper_displacement_mm=float(res.peak_sleeper_displacement_mm),
         peak_contact_force_kn=float(res.peak_contact_force_kn),
+        report_sleeper=int(res.report_sleeper),
+        defect_rail=int(res.defect_rail),
         wall_time_s=time.perf_counter() - t0,
     )
 
@@ -627,16 +634,6 @@ class SettlementResult:
         }
 
 
-def defect_sleeper_index(params: Any) -> int:
-    """Index of the sleeper nearest the defect's centre position (track frame).
-
-    Sleeper ``i`` sits at ``(i + 1) * spacing`` from the model's left end (the rail is clamped at
-    both ends, one bay beyond the outer sleepers).
-    """
-    n = params.track.n_sleepers
-    return int(min(max(round(params.defect.centre_bay) - 1, 0), n - 1))
-
-
 def _complete_mask(params: Any, influence_bays: float = 2.0) -> np.ndarray:
     """Sleepers that every run's bogie passed fully, in both directions (track frame)."""
     n = params.track.n_sleepers
@@ -719,11 +716,12 @@ def settlement_study(
     bogies = [c.bogies for c in cells]
     e_end = total_energy(np.stack([r.energy_j for r in results]), bogies)
     e_perf_end = total_energy(np.stack([r.energy_perfect_j for r in results]), bogies)
-    rail = 1 if params.defect.rail == "B" else 0
+    # the defect rail and sleeper as the model reports them (deepest point of the profile)
+    rail = out[0].defect_rail if params.defect.name.lower() != "none" else (1 if params.defect.rail == "B" else 0)
     e = e_end[:, rail]
     e_perf = e_perf_end[:, rail]
     n = params.track.n_sleepers
-    i0 = defect_sleeper_index(params)
+    i0 = out[0].report_sleeper
     offsets = [i - i0 for i in range(n)]
     regression = None
     if survey is not None:

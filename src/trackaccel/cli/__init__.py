@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "synth": "trackaccel.cli.synth:synth",
     "accuracy": "trackaccel.cli.accuracy:accuracy",
     "modes": "trackaccel.cli.modes:modes",
+    "fit": "trackaccel.cli.fit:fit",
+    "settlement": "trackaccel.cli.settlement:settlement",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 
