@@ -136,6 +136,9 @@ def stages_figure(result: DisplacementResult, *, title: str | None = None, max_f
     keep = (f > 0) & (f <= max_freq_hz)
     axs[3].semilogy(f[keep], np.maximum(st["acc_spectrum"][keep], 1e-30), lw=0.6, color="C0", label="|A(f)| [m/s²]")
     axs[3].semilogy(f[keep], np.maximum(st["disp_spectrum"][keep], 1e-30), lw=0.6, color="C2", label="|D(f)| [m]")
+    top = max(float(np.max(st["acc_spectrum"][keep], initial=0)), float(np.max(st["disp_spectrum"][keep], initial=0)))
+    if top > 0:
+        axs[3].set_ylim(top * 1e-12, top * 3)
     axs[3].set_xlabel("frequency [Hz]")
     axs[3].set_ylabel("spectrum")
     axs[3].legend(fontsize=7, loc="upper right")
