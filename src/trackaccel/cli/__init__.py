@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "modes": "trackaccel.cli.modes:modes",
     "fit": "trackaccel.cli.fit:fit",
     "settlement": "trackaccel.cli.settlement:settlement",
+    "simulate": "trackaccel.cli.simulate:simulate",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 

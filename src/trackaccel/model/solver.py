@@ -201,7 +201,7 @@ def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.nd
 # Compiled kernels
 # ---------------------------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _band_solve(Lf, Lb, inv_d, b, out):
     """Solve (L L^T) x = b for banded Cholesky L stored row-wise for speed.
 
@@ -235,7 +235,7 @@ def _split_band(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return Lf, Lb, 1.0 / L[0]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _sym_band_matvec(A, x, out):
     """out = A x for symmetric A in lower band storage."""
     bw = A.shape[0] - 1
@@ -250,7 +250,18 @@ def _sym_band_matvec(A, x, out):
                 out[j] += a * x[j + k]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
+def _csr_matvec(indptr, indices, data, x, out):
+    """out = A x for A in CSR form (the damping matrix has only ~300 non-zeros)."""
+    n = x.shape[0]
+    for i in range(n):
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            s += data[p] * x[indices[p]]
+        out[i] = s
+
+
+@njit(cache=True, fastmath=True)
 def _interp_slope(xs, zs, lo, hi, x):
     """Linear interpolation (zero outside) and its slope on one rail's table."""
     if x <= xs[lo] or x >= xs[hi - 1]:
@@ -268,7 +279,7 @@ def _interp_slope(xs, zs, lo, hi, x):
     return zs[a] + s * (x - xs[a]), s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
     """Rail DOFs, Hermite weights and their x-derivatives under a wheel at x."""
     e = int(x / spacing)
@@ -304,8 +315,8 @@ def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
         dofs[3] = -1
 
 
-@njit(cache=True)
-def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols, Kcc, cmap,
+@njit(cache=True, fastmath=True)
+def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, Kinv_cols, Kcc, cmap,
                     rail_w, rail_t, nst, spacing, wheel_dofs, wheel_rail, wheel_off, x0, V,
                     dxs, dzs, doff, Ch, U, Vs, Fc, Al, Sl, tol, store_every, seats, cb_seat,
                     Eb, seat_min, Dc, Wc, with_dissipation):
@@ -343,15 +354,28 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
     cv = np.empty(n)
     p_diss = 0.0
     if with_dissipation:
-        _sym_band_matvec(Cb, v, cv)
+        _csr_matvec(Cp, Ci, Cd, v, cv)
         for i in range(n):
             p_diss += v[i] * cv[i]
-    p_work = 0.0
-    for j in range(4):
-        p_work += Fc[0, j] * V * Sl[0, j]
     D = 0.0
     W = 0.0
     kst = 0
+    pdofs = np.empty((4, 5), np.int64)
+    pwts = np.empty((4, 5))
+    pr = np.empty(4)
+    pF = np.empty(4)
+    for j in range(4):
+        x = x0 + wheel_off[j]
+        rail = wheel_rail[j]
+        _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
+        for k in range(4):
+            pdofs[j, k] = drow[k]
+            pwts[j, k] = wrow[k]
+        pdofs[j, 4] = wheel_dofs[j]
+        pwts[j, 4] = -1.0
+        hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
+        pr[j] = hz
+        pF[j] = Fc[0, j]
     for j in range(4):
         alpha[j] = Al[0, j]
     for step in range(1, nsteps + 1):
@@ -359,7 +383,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
         # --- linear predictor
         for i in range(n):
             tmp[i] = c3 * u[i] + v[i]
-        _sym_band_matvec(Cb, tmp, tmp2)
+        _csr_matvec(Cp, Ci, Cd, tmp, tmp2)
         for i in range(n):
             b[i] = F0[i] + mdiag[i] * (c1 * u[i] + c2 * v[i] + a[i]) + tmp2[i]
         _band_solve(Lf, Lb, inv_d, b, u0)
@@ -469,6 +493,23 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
                         row = cmap[d]
                         for i in range(n):
                             u0[i] -= f * Kinv_cols[row, i]
+        # discrete work of the moving contact: F_mean * (B_new - B_old) u_mean + F_mean * dr
+        for j in range(4):
+            h1 = 0.0
+            h0 = 0.0
+            for k in range(4):
+                d = dofs[j, k]
+                if d >= 0:
+                    h1 += wts[j, k] * 0.5 * (u[d] + u0[d])
+                d = pdofs[j, k]
+                if d >= 0:
+                    h0 += pwts[j, k] * 0.5 * (u[d] + u0[d])
+            W += 0.5 * (F[j] + pF[j]) * (h1 - h0 + r[j] - pr[j])
+            for k in range(5):
+                pdofs[j, k] = dofs[j, k]
+                pwts[j, k] = wts[j, k]
+            pr[j] = r[j]
+            pF[j] = F[j]
         for i in range(n):
             un = u0[i]
             vn = c3 * (un - u[i]) - v[i]
@@ -476,7 +517,6 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
             u[i] = un
             v[i] = vn
             a[i] = an
-        pw = 0.0
         for j in range(4):
             Fc[step, j] = F[j]
             Al[step, j] = alpha[j]
@@ -486,9 +526,6 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
                 if d >= 0:
                     s += dws[j, k] * u[d]
             Sl[step, j] = s
-            pw += F[j] * V * s
-        W += 0.5 * dt * (p_work + pw)
-        p_work = pw
         for q in range(ns):
             vq = v[seats[q]]
             Eb[q] += 0.5 * dt * cb_seat[q] * (vseat[q] * vseat[q] + vq * vq)
@@ -497,7 +534,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cb, F0, Kinv_cols
             if uq < seat_min[q]:
                 seat_min[q] = uq
         if with_dissipation:
-            _sym_band_matvec(Cb, v, cv)
+            _csr_matvec(Cp, Ci, Cd, v, cv)
             pd = 0.0
             for i in range(n):
                 pd += v[i] * cv[i]
@@ -538,9 +575,10 @@ class Trajectory:
     seat_min: np.ndarray | None = None  # (n_sleepers, 2) [m], minimum over every step
     dissipated: np.ndarray | None = None  # cumulative damping dissipation at t [J]
     work: np.ndarray | None = None  # cumulative work input at t [J]
+    store_every: int = 1
 
 
-def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 25) -> float:
+def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 16) -> float:
     """Step [s] resolving ``f_max`` (contact / pinned-pinned resonances, 1-2 kHz) with
     ``points_per_period`` steps, rounded so the run has an integer number of steps."""
     dt = 1.0 / (f_max * points_per_period)
@@ -578,7 +616,7 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     ----------
     prob : Problem
     dt : float [s], optional
-        Time step; default :func:`default_dt` (25 steps per period of 2 kHz, 2e-5 s).
+        Time step; default :func:`default_dt` (16 steps per period of 2 kHz, about 3.1e-5 s).
     tol : float [m]
         Newton tolerance on the contact compression residual.
     store_every : int
@@ -596,6 +634,8 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     u, Fst = static_equilibrium(prob, 0.0)
     L, Cb, Kc, cmap, Kcc = prepare_newmark(prob, dt)
     Lf, Lb, inv_d = _split_band(L)
+    Csr = sp.csr_matrix(prob.C)
+    Csr.eliminate_zeros()
     n = prob.ndof
     v = np.zeros(n)
     x = _wheel_x(prob, 0.0)
@@ -617,7 +657,8 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     Dc = np.zeros(nst_store + 1)
     Wc = np.zeros(nst_store + 1)
     done, iters = _newmark_kernel(
-        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, Cb, prob.F0, Kc, Kcc, cmap,
+        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, Csr.indptr.astype(np.int64),
+        Csr.indices.astype(np.int64), Csr.data.astype(float), prob.F0, Kc, Kcc, cmap,
         prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64),
         prob.wheel_rail, prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff,
         prob.Ch, U, Vs, Fc, Al, Sl, tol, int(store_every), seats, cb_seat, Eb, seat_min, Dc, Wc,
@@ -634,6 +675,7 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     tr.seat_min = seat_min.reshape(-1, 2)
     tr.dissipated = Dc if with_dissipation else None
     tr.work = Wc
+    tr.store_every = int(store_every)
     return tr
 
 

@@ -1,0 +1,112 @@
+"""``trackaccel simulate``: one run of the bundled vehicle/track model (thesis chapter 3)."""
+
+from __future__ import annotations
+
+import click
+
+from trackaccel.cli._common import emit, json_option
+
+
+def build_params(vehicle: str | None, speed: float | None, kb: float | None, defect: str | None,
+                 direction: str | None, params_file: str | None):
+    """ModelParams from the command-line choices (the file first, then the flags override it)."""
+    from trackaccel.errors import ParameterError
+    from trackaccel.model.params import ModelParams, default_params, load_params, vehicle_preset
+
+    if params_file:
+        p = load_params(params_file, base=ModelParams())
+        if vehicle:
+            p = p.replace(vehicle=vehicle_preset(vehicle))
+    else:
+        p = default_params(vehicle or "aqmh4228")
+    if speed is not None:
+        p = p.replace(run__speed_kmh=float(speed))
+    if kb is not None:
+        if not kb > 0:
+            raise ParameterError(f"--kb: must be > 0 N/m, got {kb}")
+        p = p.replace(track__kb=float(kb), track__kb_ends=())
+    if defect is not None:
+        p = p.replace(defect__name=defect)
+    if direction is not None:
+        p = p.replace(run__direction=direction)
+    return p
+
+
+@click.command("simulate")
+@click.option("--vehicle", default=None, metavar="NAME",
+              help="Vehicle preset: gm, aqmh4228, aqmh4247-empty, aqmh4247-14t, aqmh4247-21t, br "
+                   "[default: aqmh4228, or the --params file's vehicle].")
+@click.option("--speed", type=float, default=None, metavar="KMH", help="Speed [km/h] [default 110].")
+@click.option("--kb", type=float, default=None, metavar="N_PER_M",
+              help="Ballast stiffness per rail-seat [N/m], e.g. 35e6 (site 1), 17e6 (site 2), 43e6 (sites 3/4).")
+@click.option("--defect", default=None, metavar="NAME|FILE",
+              help="none, corrugation, site1, site2, site4, or a CSV file with columns x_m,depth_m "
+                   "(metres, negative = dip, x relative to 12.2 bays) [default none].")
+@click.option("--direction", type=click.Choice(["forward", "reverse"]), default=None,
+              help="Direction of travel over the defect [default forward].")
+@click.option("--params", "params_file", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="TOML parameters, full or partial (e.g. written by 'trackaccel fit --out'); flags override it.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="Write the time histories as Parquet (summary, parameters, provenance in its metadata).")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="Write contact force and sleeper displacement against position (PNG/PDF/SVG).")
+@click.option("--method", type=click.Choice(["default", "reference"]), default="default", show_default=True,
+              help="default: compiled Newmark (fast); reference: scipy RK45 (slow, accurate).")
+@click.option("--dt", type=float, default=None, help="Time step [s] (default 3.1e-5).")
+@json_option
+def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_path, method, dt, as_json) -> None:
+    """Run half a vehicle over the two-rail track model from static equilibrium.
+
+    Prints the peak downward displacement of the rail-seat node of the sleeper nearest the defect
+    (model centre without one) [mm], the largest and smallest wheel/rail force [kN], the energy
+    dissipated in every ballast damper [J] (sleeper 0 rail A, sleeper 0 rail B, ...), the wall
+    time and the number of steps. Travel is left to right; 'reverse' runs the other way.
+
+    \b
+    Examples:
+      trackaccel simulate --vehicle aqmh4228 --speed 110 --kb 35e6 --defect site1
+      trackaccel simulate --vehicle gm --speed 80 --defect site2 --direction reverse --json
+      trackaccel simulate --params fitted_site2.toml --vehicle aqmh4247-21t --plot run.png
+      trackaccel simulate --vehicle aqmh4228 --speed 110 --defect mydip.csv --out run.parquet
+      trackaccel simulate --vehicle aqmh4228 --speed 110 --defect site1 --method reference
+    """
+    from trackaccel.fsutil import atomic_path
+    from trackaccel.model.simulate import simulate as run
+
+    params = build_params(vehicle, speed, kb, defect, direction, params_file)
+    res = run(params, method=method, dt=dt)
+    if out_path:
+        res.to_parquet(out_path)
+    if plot_path:
+        fig = res.plot()
+        from pathlib import Path
+
+        suffix = Path(plot_path).suffix or ".png"
+        with atomic_path(plot_path) as tmp:
+            fig.savefig(tmp, format=suffix.lstrip(".") or "png", dpi=130)
+    summary = res.summary()
+    if out_path:
+        summary["out"] = str(out_path)
+    if plot_path:
+        summary["plot"] = str(plot_path)
+
+    def text() -> str:
+        eb = res.ballast_energy
+        i = res.report_sleeper
+        lines = [
+            f"{params.vehicle.name} at {params.run.speed_kmh:g} km/h, kb = {params.track.kb / 1e6:g} MN/m, "
+            f"defect {params.defect.name} ({params.run.direction}), method {res.method}",
+            f"peak sleeper displacement (sleeper {i}, rail {'AB'[res.defect_rail]}): "
+            f"{res.peak_sleeper_displacement_mm:.3f} mm",
+            f"contact force: peak {res.peak_contact_force_kn:.1f} kN, minimum {res.min_contact_force_kn:.1f} kN",
+            f"ballast energy at sleeper {i}: rail A {eb[i, 0]:.3f} J, rail B {eb[i, 1]:.3f} J; "
+            f"total {eb.sum():.2f} J over {eb.size} ends",
+            f"{res.steps} steps in {res.wall_time_s:.3f} s",
+        ]
+        if out_path:
+            lines.append(f"wrote {out_path}")
+        if plot_path:
+            lines.append(f"wrote {plot_path}")
+        return "\n".join(lines)
+
+    emit(summary, as_json, text)

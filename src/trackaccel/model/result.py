@@ -1,0 +1,246 @@
+"""The result of one simulation: time histories, peaks, energies, provenance; polars/Parquet/plot.
+
+All positions are in the TRACK frame (metres from the model's left clamped end) and sleeper index
+``i`` is the station at ``(i+1) * spacing`` whatever the direction of travel. Displacements are
+positive up; peak displacements are reported as positive numbers for downward movement.
+
+References
+----------
+Williams (1994), sections 3.6.4 (stored results), 5.1 (energy), Figures 5.4-5.7.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trackaccel.model.energy import EnergyBalance
+from trackaccel.model.params import ModelParams, to_dict
+
+
+def refined_extremum(y: np.ndarray, kind: str = "max") -> float:
+    """Extremum of a sampled signal refined by a parabola through the extreme sample and its two
+    neighbours (removes most of the sampling error of a peak between grid points)."""
+    y = np.asarray(y, float)
+    sgn = 1.0 if kind == "max" else -1.0
+    z = sgn * y
+    k = int(np.argmax(z))
+    if 0 < k < len(z) - 1:
+        a, b, c = z[k - 1], z[k], z[k + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            return float(sgn * (b - 0.25 * (a - c) ** 2 / den))
+    return float(y[k])
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One run of :func:`trackaccel.model.simulate.simulate`.
+
+    Attributes
+    ----------
+    params : ModelParams
+    method : str
+        ``default`` (Newmark) or ``reference-RK45`` / ``reference-DOP853``.
+    t : ndarray (nt,) [s]
+        Time grid of the node histories.
+    x_nodes : ndarray (n,) [m]
+        Sleeper station positions.
+    rail_w, rail_v : ndarray (nt, 2, n) [m, m/s]
+        Rail vertical displacement and velocity per rail (0 = A, 1 = B) per station.
+    rail_theta : ndarray (nt, 2, n) [rad]
+    sleeper_w, sleeper_v : ndarray (nt, n, 4) [m or rad, m/s or rad/s]
+        Sleeper DOFs ``[w_A, w_c, theta_c, w_B]``.
+    pad_force, ballast_force : ndarray (nt, n, 2) [N]
+        Compression positive (pad: rail pushing down on the seat; ballast: seat on the ballast).
+    t_contact : ndarray (ntc,) [s]
+        Time grid of the contact histories (every integration step for the default scheme).
+    wheel_x : ndarray (ntc, 4) [m]
+        Wheel 1-4 positions.
+    contact_force : ndarray (ntc, 4) [N]
+    ballast_energy : ndarray (n, 2) [J]
+        Energy dissipated by each ballast damper (sleeper, rail) over the run.
+    seat_peak_down : ndarray (n, 2) [m]
+        Largest downward displacement of each rail-seat node over the run (every step).
+    energy : EnergyBalance or None
+    steps, rhs_evals, newton_iters : int
+    wall_time_s : float [s]
+    dt : float or None [s]
+    defect_x : float or None [m]
+        Position of the defect's deepest point (track frame), if there is a defect.
+    provenance : dict
+    """
+
+    params: ModelParams
+    method: str
+    t: np.ndarray
+    x_nodes: np.ndarray
+    rail_w: np.ndarray
+    rail_v: np.ndarray
+    rail_theta: np.ndarray
+    sleeper_w: np.ndarray
+    sleeper_v: np.ndarray
+    pad_force: np.ndarray
+    ballast_force: np.ndarray
+    t_contact: np.ndarray
+    wheel_x: np.ndarray
+    contact_force: np.ndarray
+    ballast_energy: np.ndarray
+    seat_peak_down: np.ndarray
+    energy: EnergyBalance | None
+    steps: int
+    rhs_evals: int
+    newton_iters: int
+    wall_time_s: float
+    dt: float | None
+    defect_x: float | None
+    defect_rail: int
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    # -- summary numbers -----------------------------------------------------------------------
+    @property
+    def report_sleeper(self) -> int:
+        """Sleeper whose rail-seat node is reported: nearest the defect, else the model centre."""
+        x = self.defect_x if self.defect_x is not None else self.params.track.length / 2
+        return int(np.argmin(np.abs(self.x_nodes - x)))
+
+    @property
+    def peak_sleeper_displacement_mm(self) -> float:
+        """Largest downward displacement of the reported rail-seat node [mm] (defect rail)."""
+        return float(1e3 * self.seat_peak_down[self.report_sleeper, self.defect_rail])
+
+    @property
+    def peak_contact_force_kn(self) -> float:
+        """Largest wheel/rail force of any wheel over the run [kN] (parabolic peak refinement)."""
+        return max(refined_extremum(self.contact_force[:, j]) for j in range(4)) / 1e3
+
+    @property
+    def min_contact_force_kn(self) -> float:
+        """Smallest wheel/rail force of any wheel over the run [kN] (0 = loss of contact)."""
+        f = self.contact_force
+        return max(min(refined_extremum(f[:, j], "min") for j in range(4)), 0.0) / 1e3
+
+    def sleeper_rail_seat(self, sleeper: int | None = None, rail: int | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """History of one rail-seat node (the instrumented point of the field trials).
+
+        Parameters
+        ----------
+        sleeper : int, optional
+            Default :attr:`report_sleeper` (nearest the defect, else the model centre).
+        rail : int, optional
+            Default the defect rail.
+
+        Returns
+        -------
+        t : ndarray [s]
+        disp_down : ndarray [m]
+            Displacement, positive DOWN.
+        vel_down : ndarray [m/s]
+            Velocity, positive down.
+        x_sleeper : float [m]
+            Position of the sleeper from the model's left end.
+        """
+        i = self.report_sleeper if sleeper is None else int(sleeper)
+        r = self.defect_rail if rail is None else int(rail)
+        k = 0 if r == 0 else 3
+        return self.t, -self.sleeper_w[:, i, k], -self.sleeper_v[:, i, k], float(self.x_nodes[i])
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON keys of ``trackaccel simulate --json`` (and a few more)."""
+        out = {
+            "peak_sleeper_displacement_mm": self.peak_sleeper_displacement_mm,
+            "peak_contact_force_kn": self.peak_contact_force_kn,
+            "min_contact_force_kn": self.min_contact_force_kn,
+            "ballast_energy_j": self.ballast_energy.ravel().tolist(),
+            "ballast_energy_order": "sleeper 0 rail A, sleeper 0 rail B, sleeper 1 rail A, ...",
+            "wall_time_s": self.wall_time_s,
+            "steps": self.steps,
+            "rhs_evals": self.rhs_evals,
+            "method": self.method,
+            "dt_s": self.dt,
+            "report_sleeper": self.report_sleeper,
+            "vehicle": self.params.vehicle.name,
+            "speed_kmh": self.params.run.speed_kmh,
+            "kb_n_per_m": self.params.track.kb,
+            "defect": self.params.defect.name,
+            "direction": self.params.run.direction,
+        }
+        if self.energy is not None:
+            out["energy_balance_relative_residual"] = self.energy.relative_residual()
+            out["dissipated_total_j"] = float(self.energy.dissipated[-1])
+            out["work_input_j"] = float(self.energy.work[-1])
+        return out
+
+    # -- tables ---------------------------------------------------------------------------------
+    def to_polars(self):
+        """Wide table on the node-history grid ``t``: time, trailing-axle position, wheel forces
+        (interpolated to ``t``), and per station ``railA_w_i``, ``railB_w_i``, ``railA_v_i``, ...,
+        ``sleeper_wA_i``, ``sleeper_wc_i``, ``sleeper_theta_i``, ``sleeper_wB_i`` and their
+        velocities, ``pad_A_i``/``pad_B_i``, ``ballast_A_i``/``ballast_B_i`` [SI units]."""
+        import polars as pl
+
+        cols: dict[str, np.ndarray] = {"t_s": self.t}
+        for j in range(4):
+            cols[f"wheel{j + 1}_x_m"] = np.interp(self.t, self.t_contact, self.wheel_x[:, j])
+            cols[f"wheel{j + 1}_force_n"] = np.interp(self.t, self.t_contact, self.contact_force[:, j])
+        n = len(self.x_nodes)
+        names = ("wA", "wc", "theta", "wB")
+        for i in range(n):
+            for r, rn in enumerate("AB"):
+                cols[f"rail{rn}_w_{i}"] = self.rail_w[:, r, i]
+                cols[f"rail{rn}_v_{i}"] = self.rail_v[:, r, i]
+            for k, nm in enumerate(names):
+                cols[f"sleeper_{nm}_{i}"] = self.sleeper_w[:, i, k]
+                cols[f"sleeper_{nm}_v_{i}"] = self.sleeper_v[:, i, k]
+            for r, rn in enumerate("AB"):
+                cols[f"pad_{rn}_{i}"] = self.pad_force[:, i, r]
+                cols[f"ballast_{rn}_{i}"] = self.ballast_force[:, i, r]
+        return pl.DataFrame(cols)
+
+    def contact_table(self):
+        """Polars table on the contact grid: time, wheel positions and forces."""
+        import polars as pl
+
+        cols: dict[str, np.ndarray] = {"t_s": self.t_contact}
+        for j in range(4):
+            cols[f"wheel{j + 1}_x_m"] = self.wheel_x[:, j]
+            cols[f"wheel{j + 1}_force_n"] = self.contact_force[:, j]
+        return pl.DataFrame(cols)
+
+    def metadata(self) -> dict[str, str]:
+        """File metadata: summary, parameters and provenance as JSON strings."""
+        from trackaccel.cli._common import to_jsonable
+
+        return {
+            "trackaccel.kind": "simulation",
+            "trackaccel.summary": json.dumps(to_jsonable(self.summary())),
+            "trackaccel.params": json.dumps(to_jsonable(to_dict(self.params))),
+            "trackaccel.provenance": json.dumps(to_jsonable(self.provenance)),
+            "trackaccel.units": "SI: s, m, m/s, rad, N",
+        }
+
+    def to_parquet(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`to_polars` to Parquet atomically, with summary/params/provenance metadata."""
+        import pyarrow.parquet as pq
+
+        from trackaccel.fsutil import atomic_path
+
+        table = self.to_polars().to_arrow()
+        meta = dict(table.schema.metadata or {})
+        meta.update({k.encode(): v.encode() for k, v in self.metadata().items()})
+        table = table.replace_schema_metadata(meta)
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
+        return Path(path)
+
+    def plot(self, **kw: Any):
+        """Contact force and sleeper displacement against position (Figures 5.4-5.7)."""
+        from trackaccel.plots.model import plot_simulation
+
+        return plot_simulation(self, **kw)

@@ -1,0 +1,192 @@
+"""``simulate(params)``: one run of the bogie over the track, default (fast) or reference scheme.
+
+References
+----------
+Williams (1994), chapter 3 and sections 3.5-3.8; listings TRCRV033/TRCKV033 (Appendix 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from trackaccel.errors import ParameterError
+from trackaccel.model.defects import Defect, make_defect
+from trackaccel.model.energy import _cumtrapz, ballast_energy, energy_balance
+from trackaccel.model.params import ModelParams, to_dict
+from trackaccel.model.result import SimResult
+from trackaccel.model.solver import Problem, Trajectory, build_problem, default_dt, run_newmark, run_reference
+
+log = logging.getLogger("trackaccel")
+
+#: Output interval of the node histories [s] (contact forces, peaks and energies use every step).
+OUTPUT_INTERVAL = 1e-4
+
+
+def _mirror_params(params: ModelParams) -> ModelParams:
+    """Track parameters seen from the other end (per-end ballast overrides reversed)."""
+    tr = params.track
+    n = tr.n_sleepers
+    kw = {}
+    if tr.kb_ends:
+        kw["kb_ends"] = tuple(np.asarray(tr.kb_ends).reshape(n, 2)[::-1].ravel().tolist())
+    if tr.zeta_b_ends:
+        kw["zeta_b_ends"] = tuple(np.asarray(tr.zeta_b_ends).reshape(n, 2)[::-1].ravel().tolist())
+    return params.replace(track=dataclasses.replace(tr, **kw)) if kw else params
+
+
+def _defect_centre(defect: Defect) -> tuple[float | None, int]:
+    best: tuple[float, float, int] | None = None
+    for r, p in enumerate(defect.rails):
+        if p is None or not np.any(p.z != 0):
+            continue
+        k = int(np.argmin(p.z))
+        if best is None or p.z[k] < best[0]:
+            best = (float(p.z[k]), float(p.x[k]), r)
+    if best is None:
+        return None, 0
+    if defect.name.lower() == "corrugation":
+        return None, best[2]
+    return best[1], best[2]
+
+
+def simulate(
+    params: ModelParams,
+    *,
+    method: Literal["default", "reference"] = "default",
+    dt: float | None = None,
+    store_every: int | None = None,
+    reference_method: str = "RK45",
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    energy: bool = True,
+) -> SimResult:
+    """Run the vehicle over the track from static equilibrium.
+
+    Parameters
+    ----------
+    params : ModelParams
+        Track, vehicle, contact, run and defect parameters.
+    method : {"default", "reference"}
+        ``default``: compiled Newmark average-acceleration scheme with the constant effective
+        matrix factorised once and Newton on the contact compressions. ``reference``: scipy
+        adaptive Runge-Kutta (``reference_method``, RK45 as the thesis's ode45) at ``rtol``/``atol``.
+    dt : float [s], optional
+        Time step of the default scheme (default 3.1e-5 s: 16 steps per period at 2 kHz). For the
+        reference, the output grid spacing.
+    store_every : int, optional
+        Node-history decimation (default: about every 1e-4 s).
+    reference_method : {"RK45", "DOP853"}
+    rtol, atol : float
+        Reference tolerances (atol in m and m/s).
+    energy : bool
+        Evaluate the whole-system energy balance.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ParameterError
+        Unknown method, defect or bad values.
+    ModelError
+        Static equilibrium or the contact iteration fails.
+
+    References
+    ----------
+    Williams (1994), sections 3.5-3.6 (procedure), 3.7 (start-up transients: a static start
+    replaces the zero start), 5.1 (energy).
+    """
+    if method not in ("default", "reference"):
+        raise ParameterError(f"method: must be 'default' or 'reference', got {method!r}")
+    if not isinstance(params, ModelParams):
+        raise ParameterError("params: must be a ModelParams")
+    t_start = time.perf_counter()
+    tr_p = params.track
+    defect = make_defect(params.defect, tr_p.spacing, tr_p.length)
+    reverse = params.run.direction == "reverse"
+    inner = _mirror_params(params) if reverse else params
+    inner_defect = defect.mirrored(tr_p.length) if reverse else defect
+    prob = build_problem(inner, inner_defect)
+    step = default_dt(prob) if dt is None else float(dt)
+    if not (step > 0 and np.isfinite(step)):
+        raise ParameterError(f"dt: must be positive, got {dt!r}")
+    if store_every is None:
+        store_every = max(1, int(round(OUTPUT_INTERVAL / step)))
+    if method == "default":
+        traj = run_newmark(prob, step, store_every=int(store_every), with_dissipation=energy)
+    else:
+        nt = max(int(round(prob.t_end / step)), 1)
+        traj = run_reference(prob, np.linspace(0.0, prob.t_end, nt + 1), method=reference_method,
+                             rtol=rtol, atol=atol)
+    res = _make_result(params, prob, traj, defect, reverse, energy)
+    wall = time.perf_counter() - t_start
+    log.debug("simulate %s: %d steps, %.3f s integration, %.3f s total", traj.method, traj.steps,
+              traj.wall_time_s, wall)
+    return res
+
+
+def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Defect, reverse: bool,
+                 with_energy: bool) -> SimResult:
+    from trackaccel.provenance import provenance
+
+    track = prob.track
+    U, V = tr.U, tr.V
+    n = track.rail_w.shape[1]
+    rail_w = U[:, track.rail_w]
+    rail_v = V[:, track.rail_w]
+    rail_th = U[:, track.rail_theta]
+    sl_w = U[:, track.sleeper]
+    sl_v = V[:, track.sleeper]
+    seat_w = U[:, track.seat]
+    seat_v = V[:, track.seat]
+    wr = U[:, track.rail_w.T]
+    vr = V[:, track.rail_w.T]
+    pad = -(track.kp * (wr - seat_w) + track.cp * (vr - seat_v))
+    ballast = -(track.kb * seat_w + track.cb * seat_v)
+    tc = tr.t_contact if tr.t_contact is not None else tr.t
+    wheel_x = prob.x0 + prob.speed * tc[:, None] + prob.wheel_off[None, :]
+    Eb = tr.ballast_energy if tr.ballast_energy is not None else ballast_energy(tr.t, seat_v, track.cb)
+    peak = -(tr.seat_min if tr.seat_min is not None else seat_w.min(axis=0))
+    eb = None
+    if with_energy:
+        if tr.work is not None:
+            work = tr.work
+            alpha = tr.alpha[:: tr.store_every][: len(tr.t)]
+        else:
+            p = np.sum(tr.F * prob.speed * tr.slope, axis=1)
+            work = _cumtrapz(p, tr.t)
+            alpha = tr.alpha
+        eb = energy_balance(tr.t, U, V, prob.M, prob.C, prob.K, prob.F0, alpha, prob.Ch, work, tr.dissipated)
+    defect_x, defect_rail = _defect_centre(defect)
+    L = track.length
+    if reverse:
+        rail_w, rail_v = rail_w[:, :, ::-1], rail_v[:, :, ::-1]
+        rail_th = -rail_th[:, :, ::-1]
+        sl_w, sl_v = sl_w[:, ::-1], sl_v[:, ::-1]
+        pad, ballast = pad[:, ::-1], ballast[:, ::-1]
+        Eb, peak = Eb[::-1], peak[::-1]
+        wheel_x = L - wheel_x
+    inputs = [defect.source] if defect.source and Path(defect.source).is_file() else []
+    prov = provenance(
+        inputs=inputs,
+        params=to_dict(params),
+        steps=[{"name": "simulate", "method": tr.method, "dt_s": tr.dt, "steps": tr.steps,
+                "rhs_evals": tr.rhs_evals, "start": "static equilibrium",
+                "body_frozen_at": prob.body_q.tolist()}],
+    )
+    return SimResult(
+        params=params, method=tr.method, t=tr.t, x_nodes=track.x_nodes.copy(), rail_w=rail_w,
+        rail_v=rail_v, rail_theta=rail_th, sleeper_w=sl_w, sleeper_v=sl_v, pad_force=pad,
+        ballast_force=ballast, t_contact=tc, wheel_x=wheel_x, contact_force=tr.F,
+        ballast_energy=np.ascontiguousarray(Eb), seat_peak_down=np.ascontiguousarray(peak),
+        energy=eb, steps=tr.steps, rhs_evals=tr.rhs_evals, newton_iters=tr.newton_iters,
+        wall_time_s=tr.wall_time_s, dt=tr.dt, defect_x=defect_x, defect_rail=defect_rail,
+        provenance=prov,
+    )
