@@ -1,6 +1,7 @@
 """PDF rendering of a report with reportlab: a title page, then one page (or more) per section.
 
-Landscape A4, so wide tables fit; every text cell is a reportlab Paragraph with its text
+Each section starts a new page and has a bookmark (PDF outline entry). Landscape A4, so wide
+tables fit; every text cell is a reportlab Paragraph with its text
 XML-escaped (text from data files is never read as markup).
 """
 
@@ -62,11 +63,26 @@ def _table(t: Table, st: dict[str, Any], width: float) -> list[Any]:
     return out
 
 
+def _bookmark(key: str, title: str) -> Any:
+    """A zero-size flowable that puts a PDF bookmark (outline entry) where it is drawn."""
+    from reportlab.platypus import Flowable
+
+    class Bookmark(Flowable):
+        def wrap(self, aw: float, ah: float) -> tuple[float, float]:
+            return 0, 0
+
+        def draw(self) -> None:
+            self.canv.bookmarkPage(key)
+            self.canv.addOutlineEntry(title, key, level=0)
+
+    return Bookmark()
+
+
 def _section(s: Section, st: dict[str, Any], width: float, height: float) -> list[Any]:
     from reportlab.platypus import Image as RLImage
     from reportlab.platypus import KeepTogether, Spacer
 
-    flow: list[Any] = [_p(s.title, st["h1"])]
+    flow: list[Any] = [_bookmark(s.key, s.title), _p(s.title, st["h1"])]
     flow += [_p(p, st["body"]) for p in s.paragraphs]
     flow += [_p(n, st["note"]) for n in s.notes]
     for t in s.tables:

@@ -112,7 +112,8 @@ def calibration_section(site: int, catalog: Any, calibrations: Sequence[ToneCali
         vs_th = 100.0 * (c.factor / th_f - 1.0) if th_f else None
         vs_mean = 100.0 * (c.factor / mean_f - 1.0) if len(factors) > 1 and math.isfinite(mean_f) else None
         rows.append((
-            c.test, c.date, c.run, c.channel, c.origin, c.positive_peak_v, c.negative_peak_v, c.difference_v,
+            c.test, c.date, c.run, c.channel, c.origin, c.positive_peak_v, c.negative_peak_v,
+            c.params.get("printed_difference_v", c.difference_v),
             c.tone_frequency_hz, c.accelerometer_factor, c.factor, th_f, vs_th, c.nominal_factor,
             c.factor / c.nominal_factor if c.nominal_factor else None, vs_mean, c.quality,
             "; ".join(c.reasons),
@@ -165,7 +166,8 @@ def thesis_calibrations(site: int, catalog: Any) -> list[ToneCalibration]:
             continue
         r = rows.row(0, named=True)
         day = catalog.test_days.filter(pl.col("test") == t).row(0, named=True)
-        diff = float(r["max_pos_voltage_v"]) - float(r["max_neg_voltage_v"])
+        # the printed formula with the printed difference (R112: 1.475, though the peaks give 1.4752)
+        diff = float(r["difference_v"])
         formula = 1000.0 * 2 * 1.414 / diff * float(r["accelerometer_factor"])
         printed = float(r["calibration_factor"])
         dev = 100.0 * (printed / formula - 1.0)
@@ -178,7 +180,7 @@ def thesis_calibrations(site: int, catalog: Any) -> list[ToneCalibration]:
             test=t, run=int(r["run"]), date=str(day["date"]), channel=None, factor=printed,
             positive_peak_v=float(r["max_pos_voltage_v"]), negative_peak_v=float(r["max_neg_voltage_v"]),
             accelerometer_factor=float(r["accelerometer_factor"]), gain=1000.0, quality=quality, reasons=reasons,
-            source=src, origin="Table 4.2", params={"formula_factor": formula},
+            source=src, origin="Table 4.2", params={"formula_factor": formula, "printed_difference_v": diff},
         ))
     return out
 

@@ -1,0 +1,275 @@
+"""Per-site calibration reports: content, self-containment, a real headless browser, the PDF."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from trackaccel.cli import main
+from trackaccel.report import (
+    build_site_report,
+    gather_site_inputs,
+    thesis_calibrations,
+    write_index,
+)
+
+from .conftest import REPO
+
+CATALOG = REPO / "raw" / "catalog"
+RECORDS = REPO / "raw" / "records"
+CHROMIUM = next((p for p in ("/usr/bin/chromium", "/usr/bin/chromium-browser", shutil.which("chromium") or "")
+                 if p and Path(p).exists()), None)
+IMG_SRC = re.compile(r'<img\s[^>]*src="([^"]+)"')
+
+
+@pytest.fixture(scope="module")
+def site2(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reports")
+    kw = gather_site_inputs(2, catalog=CATALOG, records=RECORDS)
+    rep = build_site_report(2, out_dir=out, **kw)
+    return rep, kw, out
+
+
+def test_files_and_index(site2):
+    rep, _, out = site2
+    assert rep.html == out / "site-2" / "index.html" and rep.html.is_file()
+    assert rep.pdf == out / "site-2" / "report.pdf" and rep.pdf.read_bytes()[:5] == b"%PDF-"
+    index = (out / "index.html").read_text(encoding="utf-8")
+    assert 'href="site-2/index.html"' in index and 'href="site-2/report.pdf"' in index
+    # nothing half-written: no temporary files left behind
+    assert not list(out.rglob("*.part"))
+
+
+def test_html_is_self_contained(site2):
+    from PIL import Image as PILImage
+
+    rep, _, _ = site2
+    html = rep.html.read_text(encoding="utf-8")
+    # no network: no external scripts, stylesheets, fonts or images
+    assert "<script" not in html.lower()
+    assert "<link" not in html.lower()
+    assert not re.search(r'(src|href)="(https?:)?//', html)
+    srcs = IMG_SRC.findall(html)
+    assert len(srcs) == rep.figures >= 5  # tone, displacement, stats figures at least
+    for s in srcs:
+        assert s.startswith("data:image/png;base64,")
+        im = PILImage.open(io.BytesIO(base64.b64decode(s.split(",", 1)[1])))
+        im.verify()  # a complete, decodable PNG
+        assert im.size[0] > 100 and im.size[1] > 100
+
+
+def test_report_content_and_units(site2):
+    rep, kw, _ = site2
+    html = rep.html.read_text(encoding="utf-8")
+    for needle in ("Site 2 and test days", "1990-11-13", "1990-11-29", "PG4", "PG6", "S2 Sleeper",
+                   "factor [m/s^2 per V]", "peak [mm]", "speed [km/h]", "Damping", "Site statistics",
+                   "Provenance", "SHA-256", "trackaccel 0", "R85_tone.txt", "R97Z.txt"):
+        assert needle in html, needle
+    assert rep.sections == ("site", "calibration", "runs", "measured", "damping", "stats", "provenance")
+    # the example tone was made with Table 4.2's R85 peaks: its factor must come back as 1925
+    tone = [c for c in kw["calibrations"] if c.origin == "tone record"]
+    assert len(tone) == 1 and tone[0].run == 85 and tone[0].test == 2
+    assert tone[0].factor == pytest.approx(1000 * 2 * 1.414 / (0.7128 + 0.7542) * 0.9987, rel=2e-3)
+    # test 4 (29 Nov) has neither a tone record nor a Table 4.2 row: said so, not hidden
+    assert "Test 4: no calibration available" in html
+    # the synthetic record is labelled as such, with its true peak beside the estimate
+    assert "SYNTHETIC" in html
+    run = kw["runs"][0]
+    assert run.synthetic and run.truth_peak_mm == pytest.approx(1.4728)
+
+
+def test_thesis_calibration_verdicts():
+    from trackaccel.catalog import load_catalog
+
+    cat = load_catalog(CATALOG)
+    c1 = thesis_calibrations(1, cat)
+    assert [(c.run, c.quality) for c in c1] == [(67, "ok")]
+    c3 = thesis_calibrations(3, cat)
+    assert c3[0].run == 112 and c3[0].quality == "warning"
+    # Table 4.2 prints 1930 for R112; the printed formula gives 1914.8 (0.8 % apart)
+    assert c3[0].params["formula_factor"] == pytest.approx(1914.8, abs=0.05)
+    assert "1914.8" in c3[0].reasons[0]
+
+
+def test_pdf_has_expected_pages(site2):
+    pypdf = pytest.importorskip("pypdf")
+    rep, _, _ = site2
+    reader = pypdf.PdfReader(str(rep.pdf))
+    assert len(reader.pages) == rep.pdf_pages
+    # a title page, then every section from a new page (long tables run over more pages)
+    assert len(reader.pages) >= 1 + len(rep.sections)
+    texts = [p.extract_text() or "" for p in reader.pages]
+    assert "calibration report: site 2" in texts[0]
+    # one bookmark per section, in order, each on its own page after the title page
+    outline = [(o.title, reader.get_destination_page_number(o)) for o in reader.outline]
+    titles = ["Site 2 and test days", "Calibration", "Runs processed by trackaccel",
+              "Thesis's measured peak displacements", "Damping (logarithmic decrement)", "Site statistics",
+              "Provenance"]
+    assert [t for t, _ in outline] == titles
+    pages = [p for _, p in outline]
+    assert pages[0] == 1 and all(b > a for a, b in zip(pages, pages[1:]))
+    for t, p in outline:
+        assert t in texts[p].replace("\n", " ")
+    # the figures are in the PDF too
+    n_images = sum(len(p.images) for p in reader.pages)
+    assert n_images == rep.figures
+
+
+def _chromium(args, timeout=90):
+    return subprocess.run(
+        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync", *args],
+        capture_output=True, text=True, timeout=timeout,
+    )
+
+
+PROBE = """<script>
+window.__errors = [];
+window.addEventListener('error', function (e) {
+  window.__errors.push(e.message || ('failed to load ' + (e.target && (e.target.src || e.target.href))));
+}, true);
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var out = {errors: window.__errors, images: imgs.map(function (im) {
+    return {complete: im.complete, w: im.naturalWidth, h: im.naturalHeight};
+  })};
+  var pre = document.createElement('pre');
+  pre.id = '__probe';
+  pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (`make test` installs it: apt-get install chromium)")
+def test_page_loads_in_headless_chromium(site2, tmp_path):
+    from PIL import Image as PILImage
+
+    rep, _, _ = site2
+    html = rep.html.read_text(encoding="utf-8")
+    probe = tmp_path / "probe.html"
+    probe.write_text(html.replace("<head>", "<head>" + PROBE, 1), encoding="utf-8")
+    udd = tmp_path / "chromium-profile"
+    r = _chromium([f"--user-data-dir={udd}", "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()])
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r'<pre id="__probe">(.*?)</pre>', r.stdout, re.S)
+    assert m, "the probe did not run: the page did not finish loading"
+    res = json.loads(m.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+    assert res["errors"] == []
+    assert len(res["images"]) == rep.figures
+    srcs = IMG_SRC.findall(html)
+    for im, src in zip(res["images"], srcs, strict=True):
+        png = PILImage.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1])))
+        assert im["complete"] and (im["w"], im["h"]) == png.size  # decoded at its own size
+    # a screenshot of the real page, to look at
+    shot = tmp_path / "site-2.png"
+    r = _chromium([f"--user-data-dir={udd}", "--window-size=1300,2600", "--hide-scrollbars",
+                   f"--screenshot={shot}", rep.html.as_uri()])
+    assert r.returncode == 0 and shot.is_file(), r.stderr[-2000:]
+    im = PILImage.open(shot)
+    assert im.size == (1300, 2600)
+    # not a blank page: the navy header band and plenty of distinct colours
+    assert im.convert("RGB").getpixel((20, 20)) == (0x23, 0x39, 0x5D)
+    assert len(im.convert("RGB").getcolors(maxcolors=1 << 20) or []) > 50
+    print(f"screenshot: {shot}")
+
+
+def test_text_from_data_files_is_escaped(tmp_path):
+    cat_dir = tmp_path / "catalog"
+    shutil.copytree(CATALOG, cat_dir)
+    runs = cat_dir / "runs.csv"
+    lines = runs.read_text(encoding="utf-8").splitlines(keepends=True)
+    # the flag (free text, last column) of run 87 (site 2)
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("87,"))
+    assert lines[i].rstrip("\r\n").endswith(",")
+    evil = '<script>alert("x")</script> & <b>bold</b>'
+    lines[i] = lines[i].rstrip("\r\n") + '"' + evil.replace('"', '""') + '"\n'
+    runs.write_text("".join(lines), encoding="utf-8")
+    kw = gather_site_inputs(2, catalog=cat_dir, records=None, with_stats=False)
+    rep = build_site_report(2, out_dir=tmp_path / "out", **kw)
+    html = rep.html.read_text(encoding="utf-8")
+    assert "<script>" not in html and "<b>bold</b>" not in html
+    assert "&lt;script&gt;alert(&#34;x&#34;)&lt;/script&gt; &amp; &lt;b&gt;bold&lt;/b&gt;" in html
+    # and the PDF shows it as text too (reportlab would choke on it as markup)
+    pypdf = pytest.importorskip("pypdf")
+    text = "".join(p.extract_text() or "" for p in pypdf.PdfReader(str(rep.pdf)).pages)
+    assert "<script>alert" in text.replace("\n", "")
+
+
+def test_optional_later_stages_slot_in(tmp_path):
+    kw = gather_site_inputs(4, catalog=CATALOG, records=None, with_stats=False)
+    fit = {
+        "site": 4, "kb_n_per_m": 41.0e6, "kb_ci95_n_per_m": [36.0e6, 47.0e6], "thesis_kb_n_per_m": 43.0e6,
+        "model_runs": 14, "wall_time_s": 3.2, "combine_rule": "weighted mean of ln kb",
+        "vehicles": [{"vehicle": "GM", "target_mm": 1.5, "target_ci95_mm": [1.3, 1.7], "kb_n_per_m": 40e6,
+                      "kb_ci95_n_per_m": [35e6, 46e6], "model_mm_at_fit": 1.5, "model_runs": 7,
+                      "grid_kb_n_per_m": [20e6, 40e6, 80e6], "grid_mm": [2.4, 1.5, 0.9]}],
+        "parameters": {"speed_kmh": 110.0, "defect": "site4"},
+    }
+    settlement = {
+        "site": 4, "defect": "site4", "rate_mm_per_mj": 23.8, "model_runs": 36, "wall_time_s": 20.0,
+        "energy_j_per_sleeper": [1.0e4, 3.0e4, 1.2e4], "energy_perfect_j_per_sleeper": [0.9e4, 1.0e4, 0.9e4],
+        "settlement_mm_per_sleeper": [0.238, 0.714, 0.286], "differential_settlement_mm_per_sleeper": [0.02, 0.48, 0.07],
+        "sleeper_offsets": [-1, 0, 1], "complete": [True, True, True],
+        "cells": [{"direction": "westbound", "speed_kmh": 80, "axle_load_t": 14, "bogies": 4534, "preset": "aqmh4247-14t",
+                   "peak_energy_j_per_bogie": 2.1, "peak_sleeper_displacement_mm": 1.1, "peak_contact_force_kn": 120.0}],
+    }
+    base = build_site_report(4, out_dir=tmp_path / "a", **kw)
+    kw.update(fit=fit, settlement=settlement, fit_source="fit-4.toml", settlement_source="settlement-4.json")
+    full = build_site_report(4, out_dir=tmp_path / "b", **kw)
+    assert full.sections[-3:] == ("fit", "settlement", "provenance")
+    assert "fit" not in base.sections and "settlement" not in base.sections
+    assert full.pdf_pages >= base.pdf_pages + 2
+    assert full.figures == base.figures + 2
+    html = full.html.read_text(encoding="utf-8")
+    assert "Fitted ballast stiffness" in html and "41" in html and "[MN/m]" in html
+    assert "Energy and settlement" in html and "settlement [mm]" in html and "23.8" in html
+
+
+def test_bad_record_is_reported_and_skipped(tmp_path):
+    rec = tmp_path / "records"
+    rec.mkdir()
+    shutil.copy(RECORDS / "R85_tone.txt", rec)
+    (rec / "R97X.txt").write_text("0.0 0.1\n0.5 abc\n", encoding="utf-8")
+    kw = gather_site_inputs(2, catalog=CATALOG, records=rec, with_stats=False)
+    assert len(kw["skipped"]) == 1 and "R97X.txt" in kw["skipped"][0]
+    rep = build_site_report(2, out_dir=tmp_path / "out", **kw)
+    assert "Skipped:" in rep.html.read_text(encoding="utf-8")
+
+
+def test_index_links_every_site(tmp_path):
+    for s in (1, 3):
+        build_site_report(s, out_dir=tmp_path, **gather_site_inputs(s, catalog=CATALOG, records=None, with_stats=False))
+    html = write_index(tmp_path).read_text(encoding="utf-8")
+    assert html.count('class="card"') == 2
+    assert 'href="site-1/index.html"' in html and 'href="site-3/index.html"' in html
+
+
+def test_cli_report_json_and_errors(tmp_path):
+    runner = CliRunner()
+    r = runner.invoke(main, ["report", "--site", "3", "--out", str(tmp_path), "--records", str(tmp_path / "none"),
+                             "--no-stats", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["reports"][0]["site"] == 3 and Path(d["reports"][0]["html"]).is_file()
+    assert d["index"] == str(tmp_path / "index.html") and d["problems"] == []
+    # a missing fit file: one line naming it, exit 2, no traceback, and nothing written for the site
+    r = runner.invoke(main, ["report", "--site", "1", "--out", str(tmp_path / "x"), "--no-stats",
+                             "--fit", str(tmp_path / "nofit.toml")])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "nofit.toml" in lines[0] and "not found" in lines[0]
+    assert not (tmp_path / "x" / "site-1").exists()
+    r = runner.invoke(main, ["report"])
+    assert r.exit_code == 2 and "--site" in r.output
+    r = runner.invoke(main, ["report", "--help"])
+    assert r.exit_code == 0 and "Examples" in r.output and "--site" in r.output
