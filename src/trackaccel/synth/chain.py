@@ -425,11 +425,11 @@ def measure(acc: np.ndarray, p: ChainParams, seed: int | np.random.SeedSequence)
 
 
 def tone(p: ChainParams, seed: int | np.random.SeedSequence, duration_s: float = 2.0,
-         freq_hz: float = 159.155, lead_s: float = 0.25) -> ChainOutput:
+         freq_hz: float = 159.155, lead_s: float = 0.0) -> ChainOutput:
     """The +/-1.414 V (1 V RMS) calibration tone, recorded through the tape part of the chain.
 
-    The tone is switched on after ``lead_s`` seconds of silence (amplifier idle) and stays on to
-    the end. 159.155 Hz (omega = 1000 rad/s) is the usual reference frequency of accelerometer
+    The tone is switched on after ``lead_s`` seconds of silence (amplifier idle; default 0, as
+    the digitised sections of Figures 4.4-4.6 hold the tone only) and stays on to the end. 159.155 Hz (omega = 1000 rad/s) is the usual reference frequency of accelerometer
     calibrators; the thesis does not give the tone's frequency.
 
     Returns
@@ -441,7 +441,7 @@ def tone(p: ChainParams, seed: int | np.random.SeedSequence, duration_s: float =
     ----------
     Thesis 4.8, Figures 4.4-4.6, Table 4.2.
     """
-    if duration_s <= lead_s:
+    if not duration_s > lead_s >= 0:
         raise ParameterError(f"tone: duration_s ({duration_s}) must exceed lead_s ({lead_s})")
     rng = np.random.default_rng(seed)
     r_tape, r_hum = rng.spawn(2)
