@@ -115,7 +115,7 @@ def test_pdf_has_expected_pages(site2):
               "Provenance"]
     assert [t for t, _ in outline] == titles
     pages = [p for _, p in outline]
-    assert pages[0] == 1 and all(b > a for a, b in zip(pages, pages[1:]))
+    assert pages[0] == 1 and all(b > a for a, b in zip(pages, pages[1:], strict=False))
     for t, p in outline:
         assert t in texts[p].replace("\n", " ")
     # the figures are in the PDF too

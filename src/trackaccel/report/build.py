@@ -25,7 +25,7 @@ import polars as pl
 
 from trackaccel.errors import ParameterError
 from trackaccel.fsutil import atomic_write_bytes, atomic_write_text
-from trackaccel.report.document import Document, Section
+from trackaccel.report.document import Document, Section, display_path
 from trackaccel.report.inputs import DampingEstimate, RunResult, SiteStats, ToneCalibration, as_dict
 
 log = logging.getLogger("trackaccel")
@@ -175,7 +175,7 @@ def build_site_report(
     if st_d is not None:
         parts.append(sec.settlement_section(st_d, settlement_source))
 
-    inputs: list[str] = [str(catalog.file(t)) for t in CATALOG_TABLES]
+    inputs: list[str] = [display_path(catalog.file(t)) for t in CATALOG_TABLES]
     for group in (calibrations, runs, damping):
         for item in group:
             src = getattr(item, "source", "")

@@ -85,12 +85,21 @@ class Table:
         """Every cell as display text."""
         return [[fmt(v, self.digits) for v in row] for row in self.rows]
 
-    def styled_cells(self) -> list[list[tuple[str, bool]]]:
-        """Every cell as (display text, is it a number) for right-aligned numeric cells."""
-        return [
-            [(fmt(v, self.digits), isinstance(v, (int, float)) and not isinstance(v, bool)) for v in row]
-            for row in self.rows
-        ]
+    def styled_cells(self) -> list[list[tuple[str, str]]]:
+        """Every cell as (display text, CSS class): ``num`` (right-aligned), ``nw`` (short text, kept
+        on one line) or ``""``."""
+        out = []
+        for row in self.rows:
+            cells = []
+            for v in row:
+                text = fmt(v, self.digits)
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    cls = "num"
+                else:
+                    cls = "nw" if len(text) <= 12 else ""
+                cells.append((text, cls))
+            out.append(cells)
+        return out
 
 
 @dataclass(frozen=True)
@@ -130,6 +139,18 @@ class Document:
     @property
     def images(self) -> list[Image]:
         return [im for s in self.sections for im in s.images]
+
+
+def display_path(path: Any) -> str:
+    """A path relative to the working directory when it lies below it, else as given."""
+    import os
+
+    p = os.fspath(path)
+    try:
+        rel = os.path.relpath(p)
+    except ValueError:
+        return p
+    return p if rel.startswith("..") else rel
 
 
 def fmt(v: Any, digits: int = 4) -> str:

@@ -35,6 +35,7 @@ import numpy as np
 import polars as pl
 
 from trackaccel.errors import InputError, TrackaccelError
+from trackaccel.report.document import display_path
 from trackaccel.report.inputs import DampingEstimate, RunResult, SiteStats, ToneCalibration
 
 log = logging.getLogger("trackaccel")
@@ -171,7 +172,7 @@ def thesis_damping(catalog: Any, site: int) -> list[DampingEstimate]:
     for (table, run, n), grp in peaks.group_by(["table", "run", "n_cycles"], maintain_order=True):
         pairs = [(float(a), float(b)) for a, b in zip(grp["peak_1st_x0_v"], grp["peak_3rd_x2_v"], strict=True)]
         res = damping_from_peaks(pairs, int(n))
-        out.append(DampingEstimate(label=f"{table}", run=int(run), result=res, source=str(catalog.file("damping_peaks"))))
+        out.append(DampingEstimate(label=f"{table}", run=int(run), result=res, source=display_path(catalog.file("damping_peaks"))))
     return out
 
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from trackaccel.report.document import Image, Section, Table, figure_image
+from trackaccel.report.document import Image, Section, Table, display_path, figure_image
 from trackaccel.report.inputs import DampingEstimate, RunResult, SiteStats, ToneCalibration
 
 
@@ -38,7 +38,7 @@ def tests_for_site(catalog: Any, site: int) -> list[int]:
 # ----------------------------------------------------------------------------------------------
 def site_section(site: int, catalog: Any) -> Section:
     """Site, test days, tape, runs with channels and transducer positions, and the consists."""
-    cat_runs = str(catalog.file("runs"))
+    cat_runs = display_path(catalog.file("runs"))
     tests = tests_for_site(catalog, site)
     days = catalog.test_days.filter(pl.col("test").is_in(tests)).sort("test")
     day_rows = []
@@ -59,7 +59,7 @@ def site_section(site: int, catalog: Any) -> Section:
         Table(
             ("test", "date [ISO]", "tape", "calibration run", "runs of the day", "runs at this site", "sites that day"),
             tuple(day_rows), caption="Test days at this site",
-            source=f"{catalog.file('test_days')}",
+            source=display_path(catalog.file("test_days")),
         ),
         Table(
             ("run", "date [ISO]", "tape", "tape count [-]", "speed [km/h]", "channel 15 (A1) position",
@@ -79,7 +79,7 @@ def site_section(site: int, catalog: Any) -> Section:
             for c in _rows(cons)
         )
         tables.append(Table(("position", "vehicle", "class", "total mass [t]", "axle load [t]", "note"), rows,
-                            caption=f"Test {t} consist, in running order", source=str(catalog.file("consists"))))
+                            caption=f"Test {t} consist, in running order", source=display_path(catalog.file("consists"))))
     n_cal = int(runs.filter(pl.col("is_calibration")).height)
     n_dig = int(runs.filter(pl.col("in_digitised_listing")).height)
     paras = (
@@ -147,7 +147,7 @@ def calibration_section(site: int, catalog: Any, calibrations: Sequence[ToneCali
          "accelerometer factor [-]", "factor [m/s^2 per V]", "Table 4.2 factor [m/s^2 per V]",
          "vs Table 4.2 [%]", "nominal [m/s^2 per V]", "factor / nominal [-]", "vs site mean [%]", "quality", "reasons"),
         tuple(rows), caption="Calibration factor per channel and test day",
-        source="; ".join(srcs) + f"; Table 4.2 from {catalog.file('calibration')}",
+        source="; ".join(srcs) + f"; Table 4.2 from {display_path(catalog.file('calibration'))}",
     )
     return Section("calibration", "Calibration", tuple(paras), (table,), tuple(images), tuple(notes))
 
@@ -159,7 +159,7 @@ def thesis_calibrations(site: int, catalog: Any) -> list[ToneCalibration]:
     else ``warning`` with the difference (R112: printed 1930, formula 1914.8).
     """
     out = []
-    src = str(catalog.file("calibration"))
+    src = display_path(catalog.file("calibration"))
     for t in tests_for_site(catalog, site):
         rows = catalog.calibration.filter(pl.col("test") == t)
         if rows.height == 0:
@@ -253,7 +253,7 @@ def measured_section(site: int, catalog: Any) -> Section:
             ("run id", "speed [km/h]", "output file", "vehicle", "peak displacements [mm] (per axle column)",
              "max [mm]", "flag"),
             trows, caption="The thesis's measured peak displacements at this site (Appendix 3 result tables)",
-            source=f"{catalog.file('peak_displacements')} (values as printed)",
+            source=f"{display_path(catalog.file('peak_displacements'))} (values as printed)",
         ))
     n = catalog.peak_displacements.filter(pl.col("site") == site).height
     paras = (
