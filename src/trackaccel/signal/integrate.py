@@ -29,6 +29,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
+from functools import lru_cache
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,20 +64,55 @@ def flat_region(window: tuple[int, int], taper: int) -> tuple[int, int]:
     return (a, b) if b > a else (start, stop)
 
 
-def _prepare(acc, fs, window, taper, pad, detrend):
+def _prepare(acc, fs, window, taper, pad, detrend, keep_stages=False):
+    """Detrend, window and zero-pad: (detrended, window or None, windowed or None, padded, lead, nfft, section)."""
     acc = np.asarray(acc, dtype=np.float64)
     if acc.ndim != 1 or acc.size < 2:
         raise ParameterError(f"acceleration must be a 1-D array of >= 2 samples, got shape {acc.shape}")
     if not (math.isfinite(fs) and fs > 0):
         raise ParameterError(f"sample rate must be positive, got {fs!r}")
     n = acc.size
-    start, stop = _section(n, window, int(taper))
+    taper = int(taper)
+    start, stop = _section(n, window, taper)
     a1 = _detrend(acc, detrend)
-    w = hann_tailed_window(n, start, stop, int(taper))
-    a2 = a1 * w
     nfft = padded_length(n, int(pad))
-    padded, lead = zero_pad(a2, nfft)
-    return a1, w, a2, padded, lead, nfft, (start, stop)
+    if keep_stages:
+        w = hann_tailed_window(n, start, stop, taper)
+        a2 = a1 * w
+        padded, lead = zero_pad(a2, nfft)
+        return a1, w, a2, padded, lead, nfft, (start, stop)
+    # the same product without building the n-point window: ones need no multiplication
+    lead = (nfft - n) // 2
+    padded = np.zeros(nfft)
+    padded[lead + start : lead + stop] = a1[start:stop]
+    if taper:
+        half = taper // 2
+        h = _hann_halves(taper)
+        padded[lead + start : lead + start + half] *= h[:half]
+        padded[lead + stop - (taper - half) : lead + stop] *= h[half:]
+    return a1, None, None, padded, lead, nfft, (start, stop)
+
+
+@lru_cache(maxsize=16)
+def _hann_halves(taper: int) -> np.ndarray:
+    return hann_tailed_window(taper, 0, taper, taper)
+
+
+@lru_cache(maxsize=16)
+def _hp_gain(nfft: int, fs: float, corner_hz: float, order: int) -> np.ndarray:
+    g = highpass_gain_zero_phase(np.fft.rfftfreq(nfft, 1.0 / fs), corner_hz, order)
+    g.setflags(write=False)
+    return g
+
+
+@lru_cache(maxsize=16)
+def _inverse_omega2(nfft: int, fs: float, dc_bins: int) -> np.ndarray:
+    """-1/(2 pi f)^2 on the rfft frequencies, zero in the first ``dc_bins`` bins."""
+    f = np.fft.rfftfreq(nfft, 1.0 / fs)
+    out = np.zeros_like(f)
+    out[dc_bins:] = -1.0 / (2.0 * np.pi * f[dc_bins:]) ** 2
+    out.setflags(write=False)
+    return out
 
 
 def fft_double_integrate(
@@ -149,15 +185,14 @@ def fft_double_integrate(
         raise ParameterError(f"highpass_domain must be 'time' or 'frequency', got {highpass_domain!r}")
     if highpass_hz < 0:
         raise ParameterError(f"high-pass corner must be >= 0 Hz (0 = off), got {highpass_hz}")
-    a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend)
-    n = a2.size
+    a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend, keep_stages)
+    n = a1.size
     spec = np.fft.rfft(padded)
-    f = np.fft.rfftfreq(nfft, 1.0 / fs)
+    f = np.fft.rfftfreq(nfft, 1.0 / fs) if (keep_stages or highpass_domain == "frequency") else None
     k = int(dc_bins)
-    dspec = np.zeros_like(spec)
-    dspec[k:] = spec[k:] / (-((2.0 * np.pi * f[k:]) ** 2))
+    dspec = spec * _inverse_omega2(nfft, float(fs), k)  # correct one-sided frequencies
     if highpass_hz and highpass_domain == "frequency":
-        dspec = dspec * highpass_gain_zero_phase(f, highpass_hz, order)
+        dspec *= _hp_gain(nfft, float(fs), float(highpass_hz), int(order))
     raw = np.fft.irfft(dspec, nfft)
     if highpass_hz and highpass_domain == "time":
         filt = highpass_zero_phase(raw, fs, highpass_hz, order)
@@ -223,8 +258,8 @@ def time_double_integrate(
 
     if highpass_hz < 0:
         raise ParameterError(f"high-pass corner must be >= 0 Hz (0 = off), got {highpass_hz}")
-    a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend)
-    n = a2.size
+    a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend, keep_stages)
+    n = a1.size
     dt = 1.0 / fs
 
     def hp(x):
