@@ -6,7 +6,7 @@
 Times the whole chain (read Parquet -> volts to m/s^2 -> thesis FFT double integration with the
 15 Hz zero-phase high-pass -> peaks) against numpy's own FFT (``numpy.fft.fft``) of the chain's
 FFT length, in the same run. Prints one JSON line. Targets (issue 2): chain within 5x of that
-FFT and under 0.2 s. Best of ``--repeat`` runs (first run excluded as warm-up).
+FFT and under 0.2 s. Best of ``--repeat`` interleaved runs of each (after a warm-up).
 """
 
 from __future__ import annotations
@@ -25,21 +25,11 @@ from trackaccel.record import Record
 from trackaccel.signal.integrate import displacement
 
 
-def best(fn, repeat):
-    fn()  # warm-up
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--fs", type=float, default=32000.0)
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=15)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     n = int(args.seconds * args.fs)
@@ -57,13 +47,26 @@ def main() -> None:
             rec = read_parquet(path)
             displacement(rec, factor=1925.0, highpass_domain="frequency")
 
-        t_chain = best(chain, args.repeat)
-        t_chain_f = best(chain_freq, args.repeat)
-        t_read = best(lambda: read_parquet(path), args.repeat)
-    nfft = out["res"].nfft
-    x = rng.normal(size=nfft)
-    t_fft = best(lambda: np.fft.fft(x), args.repeat)
-    t_fft_n = best(lambda: np.fft.fft(volts), args.repeat)
+        chain()
+        nfft = out["res"].nfft
+        x = rng.normal(size=nfft)
+        # interleaved, best of each: the machine's load (other jobs) affects both alike
+        fns = {
+            "chain": chain,
+            "chain_f": chain_freq,
+            "read": lambda: read_parquet(path),
+            "fft": lambda: np.fft.fft(x),
+            "fft_n": lambda: np.fft.fft(volts),
+        }
+        res = {k: [] for k in fns}
+        for f in fns.values():
+            f()  # warm-up
+        for _ in range(args.repeat):
+            for k, f in fns.items():
+                t0 = time.perf_counter()
+                f()
+                res[k].append(time.perf_counter() - t0)
+        t_chain, t_chain_f, t_read, t_fft, t_fft_n = (min(res[k]) for k in fns)
     summary = {
         "benchmark": "signal chain: parquet -> displacement (thesis preset)",
         "n_samples": n,
