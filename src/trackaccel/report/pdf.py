@@ -45,9 +45,16 @@ def _table(t: Table, st: dict[str, Any], width: float) -> list[Any]:
     out: list[Any] = []
     if t.caption:
         out.append(_p(t.caption, st["h3"]))
-    data = [[_p(c, st["head"]) for c in t.columns]] + [[_p(c, st["cell"]) for c in row] for row in t.cells()]
-    ncol = max(1, len(t.columns))
-    tbl = LongTable(data, colWidths=[width / ncol] * ncol, repeatRows=1)
+    cells = t.cells()
+    data = [[_p(c, st["head"]) for c in t.columns]] + [[_p(c, st["cell"]) for c in row] for row in cells]
+    # column widths by content: the longest cell (or header word), between 4 and 40 characters
+    need = []
+    for j, head in enumerate(t.columns):
+        longest_word = max((len(w) for w in str(head).split()), default=1)
+        longest_cell = max((len(row[j]) for row in cells if j < len(row)), default=1)
+        need.append(min(40.0, max(4.0, longest_word, min(longest_cell, 40))))
+    total = sum(need) or 1.0
+    tbl = LongTable(data, colWidths=[width * n / total for n in need], repeatRows=1)
     tbl.setStyle(TableStyle([
         ("GRID", (0, 0), (-1, -1), 0.25, colors.HexColor("#cfd6e1")),
         ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#eef2f8")),
