@@ -6,14 +6,15 @@ Dask LocalCluster against the local pool, CLI JSON keys).
 from __future__ import annotations
 
 import datetime as dt
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from trackaccel import settlement as S
 from trackaccel.errors import InputError, ParameterError
-from tests.conftest import REPO
 
+REPO = Path(__file__).resolve().parents[1]
 TABLE_6_1 = REPO / "raw" / "catalog" / "traffic_spectrum.csv"
 
 

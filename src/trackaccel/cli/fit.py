@@ -53,6 +53,9 @@ def _text(res: Any) -> str:
               help="Root-finder tolerance, absolute on ln(kb): 1e-3 = 0.1% of kb.")
 @click.option("--grid", "n_grid", type=click.IntRange(2, 50), default=5, show_default=True,
               help="Log-spaced grid points per vehicle (monotonicity check and bracket).")
+@click.option("--base", "base_file", type=click.Path(dir_okay=False, path_type=str), default=None,
+              help="Model parameters TOML to start from (track, contact, run extent, defect placement); "
+                   "vehicle, speed, defect name and kb are set by the fit. Default: the thesis's model.")
 @click.option("--executor", default="local", show_default=True, metavar="SPEC",
               help="Where the grid runs go: local, serial, dask-local or dask://HOST:PORT.")
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=str), default=None,
@@ -60,7 +63,7 @@ def _text(res: Any) -> str:
                    "for `trackaccel simulate --params FILE` and `trackaccel settlement --params FILE`.")
 @json_option
 def fit(site: int, vehicle: str, source: str, reference_speed: float, kb_range: str, xtol: float,
-        n_grid: int, executor: str, out: str | None, as_json: bool) -> None:
+        n_grid: int, base_file: str | None, executor: str, out: str | None, as_json: bool) -> None:
     """Back-fit the ballast stiffness of a site (thesis 4.11.4).
 
     Finds the ballast stiffness kb [N/m per sleeper end] at which the model's peak sleeper
@@ -77,6 +80,7 @@ def fit(site: int, vehicle: str, source: str, reference_speed: float, kb_range: 
       trackaccel fit --site 2                             # both vehicles, measured statistics
       trackaccel fit --site 1 --vehicle gm --source table4.3 --json
       trackaccel fit --site 4 --kb-range 10e6:100e6 --out fits/site4.toml
+      trackaccel fit --site 2 --base my-track.toml --xtol 1e-4   # other pads, sleepers ...
       trackaccel simulate --params fits/site4.toml --vehicle aqmh4228 --speed 110
       trackaccel settlement --site 4 --params fits/site4.toml
 
@@ -87,8 +91,14 @@ def fit(site: int, vehicle: str, source: str, reference_speed: float, kb_range: 
     from trackaccel.fit import fit_site, parse_kb_range, write_fit_toml
 
     vehicles = ("gm", "aqmh4228") if vehicle == "both" else (vehicle,)
+    base = None
+    if base_file is not None:
+        from trackaccel.model.params import load_params
+
+        base = load_params(base_file)
     res = fit_site(site, vehicles, source=source, reference_speed_kmh=reference_speed,
-                   kb_range=parse_kb_range(kb_range), xtol=xtol, n_grid=n_grid, executor=executor)
+                   kb_range=parse_kb_range(kb_range), xtol=xtol, n_grid=n_grid, base_params=base,
+                   executor=executor)
     result = res.to_dict()
     if out:
         write_fit_toml(res, out)
