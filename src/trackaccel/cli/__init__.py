@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "fit": "trackaccel.cli.fit:fit",
     "settlement": "trackaccel.cli.settlement:settlement",
     "simulate": "trackaccel.cli.simulate:simulate",
+    "batch": "trackaccel.cli.batch:batch",
     # COMMANDS-ANCHOR (add new commands above this line)
 }
 

@@ -1,0 +1,979 @@
+"""Batch processing of the field runs: tone calibration per day, bogie windows, one results table.
+
+A recordings folder holds one file per digitised run (``R<run>.<ext>``: CTRAN text, Parquet,
+MAT or CSV, anything :func:`trackaccel.io.read` reads) and one calibration tone per test day
+(``R<calibration run>_tone.<ext>``, or ``R<calibration run>.<ext>`` for a calibration run of the
+catalog), optionally with the synthetic ground truth ``R<run>.truth.parquet`` beside a run
+(:mod:`trackaccel.synth.recording`). :func:`run_batch`
+
+1. calibrates each test day from its tone (:func:`trackaccel.signal.calibrate.calibrate`);
+2. cuts each run into its bogie windows from the catalog (:meth:`Catalog.windows_for_run`);
+3. integrates every window with the registry's method (:func:`trackaccel.signal.integrate
+   .displacement`: its default preset unless a method or preset is named) and measures the peak
+   of every vehicle's part of the window;
+4. writes one Parquet partition per run, ``<out>/site=<N>/run=<M>/part.parquet``, atomically
+   (:func:`trackaccel.fsutil.atomic_path`), and a manifest and a flat CSV copy of the whole
+   table beside them.
+
+Idempotence and resume
+----------------------
+Every partition carries its *key* in its Parquet metadata: the hash of the recording's SHA-256,
+the day's calibration key (tone SHA-256 and calibration parameters), the method and its
+parameters (and the interval quantiles), the catalog rows of the run and its day, the truth
+file's SHA-256 and :data:`SCHEMA_VERSION`. A partition whose key matches is not recomputed; any
+change in one of them reprocesses that run only. Because each partition is renamed into place
+whole, a killed batch leaves only complete partitions (and perhaps a hidden ``.*.part``
+temporary, removed by the next run), and the next run completes the missing ones.
+
+One row per vehicle of a window
+-------------------------------
+A listing window runs from mid vehicle to mid vehicle, so a ``pair`` window holds the trailing
+bogie of one vehicle and the leading bogie of the next, as the thesis's result tables do
+(R76V: 4247, 4228). The window is integrated as one section, and each vehicle's peak is measured
+in its part of the section, split at the estimated coupling: the window start plus the fraction
+``L_A / (L_A + L_B)`` of the window (nominal lengths over couplers: :data:`NOMINAL_LENGTH_M`).
+The window's own peak is kept in ``window_peak_mm``.
+
+References
+----------
+Thesis 4.7 (digitised windows), 4.8 (tone calibration, Table 4.2), 4.9 (double integration),
+4.10 and Appendix 3 (peak displacements per run and bogie).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+import time
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trackaccel.errors import InputError, ParameterError, TrackaccelError
+from trackaccel.fsutil import atomic_path, atomic_write_text
+from trackaccel.provenance import file_sha256, params_hash
+
+log = logging.getLogger("trackaccel")
+
+#: Bumped whenever the table's columns or their meaning change (part of every partition key).
+SCHEMA_VERSION = 1
+#: Parquet schema-metadata key of a partition.
+META_KEY = b"trackaccel.batch"
+#: File names in the output folder.
+MANIFEST = "manifest.json"
+CSV_NAME = "results.csv"
+PARTITION_FILE = "part.parquet"
+CALIBRATION_DIR = "calibrations"
+#: Suffixes of recordings (as :mod:`trackaccel.io` reads them).
+RECORD_SUFFIXES = (".txt", ".dat", ".asc", ".csv", ".tsv", ".mat", ".parquet", ".pq")
+#: Nominal vehicle lengths over couplers [m] (not in the thesis; as trackaccel.accuracy): used only
+#: to place the split between the two vehicles of a pair window.
+NOMINAL_LENGTH_M = {"loco": 18.9, "wagon": 17.5}
+#: Default accelerometer factor (Table 4.2, every day) when the catalog has none for the day.
+ACCELEROMETER_FACTOR = 0.9987
+
+_RUN_RE = re.compile(r"^R(\d+)(_tone)?$", re.IGNORECASE)
+
+#: Columns of the results table, in order (see docs/batch.md for their meaning and units).
+COLUMNS = (
+    "run", "window", "vehicle", "vehicles", "vehicle_class", "bogie", "kind", "speed_kmh", "site",
+    "test", "date", "start_sample", "end_sample", "segment_start", "segment_end",
+    "calibration_factor", "calibration_source", "calibration_sha256", "calibration_quality",
+    "peak_down_mm", "peak_up_mm", "peak_displacement_mm", "peak_low_mm", "peak_high_mm",
+    "window_peak_mm", "method", "preset", "params_json", "input_file", "input_sha256",
+    "true_peak_mm", "error_mm", "rel_error", "truth_file",
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# inventory
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Inventory:
+    """What a recordings folder holds, matched against the catalog.
+
+    Attributes
+    ----------
+    runs : dict[int, Path]
+        Digitised run -> its recording.
+    tones : dict[int, Path]
+        Test day -> its calibration tone.
+    truths : dict[int, Path]
+        Run -> its ``.truth.parquet``.
+    failed : list of (Path, str)
+        Files that look like recordings but cannot be used (unknown run, duplicate).
+    ignored : list of Path
+        Files that are not named like recordings (README, plots, ...).
+    """
+
+    runs: dict[int, Path]
+    tones: dict[int, Path]
+    truths: dict[int, Path]
+    failed: list[tuple[Path, str]] = field(default_factory=list)
+    ignored: list[Path] = field(default_factory=list)
+
+
+def discover(recordings_dir: str | os.PathLike[str], catalog) -> Inventory:
+    """Match the files of a recordings folder to the catalog's runs and test days.
+
+    Parameters
+    ----------
+    recordings_dir : path
+        Folder of ``R<run>.<ext>``, ``R<run>_tone.<ext>`` and ``R<run>.truth.parquet`` files.
+    catalog : trackaccel.catalog.Catalog
+
+    Returns
+    -------
+    Inventory
+
+    Raises
+    ------
+    InputError
+        The folder does not exist or holds no recording.
+    """
+    d = Path(recordings_dir)
+    if not d.is_dir():
+        raise InputError(d, "recordings folder not found")
+    runs: dict[int, Path] = {}
+    tones: dict[int, Path] = {}
+    truths: dict[int, Path] = {}
+    failed: list[tuple[Path, str]] = []
+    ignored: list[Path] = []
+    cal_runs = {int(r["calibration_run"]): int(r["test"]) for r in catalog.test_days.iter_rows(named=True)}
+    digitised = set(int(r) for r in catalog.windows["run"].unique().to_list())
+    # parquet before text: a folder holding both keeps the exact store
+    order = {s: i for i, s in enumerate((".parquet", ".pq", ".mat", ".txt", ".dat", ".asc", ".csv", ".tsv"))}
+    files = sorted((p for p in d.iterdir() if p.is_file() and not p.name.startswith(".")),
+                   key=lambda p: (p.name.split(".")[0].lower(), order.get(p.suffix.lower(), 99), p.name))
+    for p in files:
+        name = p.name
+        if name.lower().endswith(".truth.parquet"):
+            m = _RUN_RE.match(name[: -len(".truth.parquet")])
+            if m and not m.group(2):
+                truths[int(m.group(1))] = p
+            else:
+                ignored.append(p)
+            continue
+        if p.suffix.lower() not in RECORD_SUFFIXES:
+            ignored.append(p)
+            continue
+        m = _RUN_RE.match(p.stem)
+        if not m:
+            ignored.append(p)
+            log.warning("%s: not named R<run> or R<run>_tone; ignored", p)
+            continue
+        run = int(m.group(1))
+        is_tone = bool(m.group(2)) or run in cal_runs
+        if is_tone:
+            if run not in cal_runs:
+                failed.append((p, f"run {run} is not a calibration run of the catalog (calibration runs: "
+                                  f"{', '.join(str(r) for r in sorted(cal_runs))})"))
+                continue
+            test = cal_runs[run]
+            if test in tones:
+                failed.append((p, f"second calibration tone for test {test} (using {tones[test].name})"))
+                continue
+            tones[test] = p
+        else:
+            if run not in digitised:
+                failed.append((p, f"run {run} has no bogie windows in the catalog (digitised runs: "
+                                  f"{', '.join(str(r) for r in sorted(digitised))})"))
+                continue
+            if run in runs:
+                failed.append((p, f"second recording of run {run} (using {runs[run].name})"))
+                continue
+            runs[run] = p
+    if not runs and not tones and not failed:
+        raise InputError(d, "no recordings (R<run>.<ext>) in this folder")
+    return Inventory(runs=runs, tones=tones, truths=truths, failed=failed, ignored=ignored)
+
+
+# ----------------------------------------------------------------------------------------------
+# calibration
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DayCalibration:
+    """The calibration of one test day from its tone.
+
+    Attributes
+    ----------
+    test : int
+    factor : float [m/s^2 per V]
+    source : str
+        The tone file.
+    sha256 : str
+        Of the tone file.
+    quality : str
+        ``good`` or ``poor`` (a ``failed`` tone raises).
+    key : str
+        Hash of the tone's SHA-256 and the calibration parameters.
+    result : dict
+        :meth:`CalibrationResult.to_dict` (peaks, diagnostics, parameters).
+    """
+
+    test: int
+    factor: float
+    source: str
+    sha256: str
+    quality: str
+    key: str
+    result: dict[str, Any]
+
+
+def calibration_params(catalog, test: int, gain: float | None = None,
+                       accelerometer_factor: float | None = None) -> dict[str, float]:
+    """Gain and accelerometer factor used for a day's tone (the catalog's, else Table 4.2's)."""
+    from trackaccel.signal.calibrate import GAIN
+
+    if accelerometer_factor is None:
+        try:
+            accelerometer_factor = float(catalog.calibration_for_test(test).accelerometer_factor)
+        except TrackaccelError:  # test 4 has no Table 4.2 row
+            accelerometer_factor = ACCELEROMETER_FACTOR
+    return {"gain": float(GAIN if gain is None else gain), "accelerometer_factor": float(accelerometer_factor)}
+
+
+def calibrate_day(tone_path: str | os.PathLike[str], test: int, params: dict[str, float],
+                  sha256: str | None = None) -> DayCalibration:
+    """Calibrate a test day from its tone file.
+
+    Parameters
+    ----------
+    tone_path : path
+        The recorded 1 V RMS tone (volts).
+    test : int
+        Test day (1-4).
+    params : dict
+        ``gain`` and ``accelerometer_factor`` (:func:`calibration_params`).
+    sha256 : str, optional
+        The file's SHA-256 if already known.
+
+    Returns
+    -------
+    DayCalibration
+
+    Raises
+    ------
+    InputError
+        Unreadable file, or a tone that is missing, clipped or too short (quality ``failed``).
+
+    References
+    ----------
+    Thesis 4.8, Table 4.2.
+    """
+    from trackaccel.io import read
+    from trackaccel.signal.calibrate import calibrate
+
+    p = Path(tone_path)
+    sha = sha256 or file_sha256(p)
+    rec = read(p)
+    try:
+        res = calibrate(rec, gain=params["gain"], accelerometer_factor=params["accelerometer_factor"])
+    except ParameterError as err:
+        raise InputError(p, str(err)) from None
+    if not res.ok:
+        raise InputError(p, f"calibration tone of test {test} unusable: {'; '.join(res.reasons)}")
+    if res.quality != "good":
+        log.warning("%s: tone quality %s (%s)", p, res.quality, "; ".join(res.reasons))
+    key = params_hash({"sha256": sha, "params": params, "version": SCHEMA_VERSION})
+    return DayCalibration(test=int(test), factor=float(res.calibration_factor), source=str(p), sha256=sha,
+                          quality=res.quality, key=key, result=res.to_dict())
+
+
+def _cached_calibration(path: Path, key: str) -> DayCalibration | None:
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        if d.get("key") == key:
+            return DayCalibration(**d)
+    except (OSError, ValueError, TypeError):
+        pass
+    return None
+
+
+# ----------------------------------------------------------------------------------------------
+# method
+# ----------------------------------------------------------------------------------------------
+
+
+def _register_extra_methods() -> None:
+    try:  # the better methods (and perhaps a new default) register on import
+        import trackaccel.signal.methods_extra  # noqa: F401
+    except ImportError:  # pragma: no cover - optional module
+        pass
+
+
+def resolve_method(method: str | None = None, preset: str | None = None,
+                   **overrides: Any) -> tuple[str, str | None, dict[str, Any]]:
+    """Method name, preset name and parameters a batch runs with (the registry's default if none).
+
+    See :func:`trackaccel.signal.integrate.resolve_params`. Parameters the batch fills in per
+    window from the catalog (``bogies``, ``speed_kmh``, ``site``, ``t_guess_s``) are left out.
+    """
+    _register_extra_methods()
+    from trackaccel.signal.integrate import resolve_params
+
+    if method is not None and preset is not None:
+        raise ParameterError("give a method or a preset, not both")
+    m, p, params = resolve_params(method, preset, **overrides)
+    for k in _CONTEXT_KEYS:
+        params.pop(k, None)
+    return m, p, params
+
+
+_CONTEXT_KEYS = ("bogies", "speed_kmh", "site", "t_guess_s")
+
+
+def error_quantiles(method: str, preset: str | None) -> tuple[float, float] | None:
+    """The method's 2.5/97.5 % relative peak error quantiles from the accuracy study, if known."""
+    try:
+        from trackaccel import accuracy
+    except ImportError:  # pragma: no cover
+        return None
+    table = getattr(accuracy, "ERROR_QUANTILES", {}) or {}
+    for name in (preset, method):
+        if name is not None and name in table:
+            lo, hi = table[name]
+            return float(lo), float(hi)
+    return None
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    return str(v)
+
+
+# ----------------------------------------------------------------------------------------------
+# one run
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything a worker needs to process one run (picklable, no catalog object)."""
+
+    run: int
+    test: int
+    site: int
+    speed_kmh: float
+    date: str
+    path: str
+    sha256: str
+    windows: tuple[dict[str, Any], ...]
+    owners: dict[str, dict[str, Any]]  # owner id -> vehicle_id, vehicle_class, kind, preset, axle load
+    calibration: dict[str, Any]  # factor, source, sha256, quality, key
+    method: str
+    preset: str | None
+    params: dict[str, Any]
+    quantiles: tuple[float, float] | None
+    polarity: int
+    truth_path: str | None
+    truth_sha256: str | None
+    partition: str
+    key: str
+    plots_dir: str | None = None
+
+
+def _owner_id(owner: str) -> str:
+    """Consist short id of a window owner (``18(2)`` -> ``18``)."""
+    return re.sub(r"\(\d+\)$", "", owner.strip())
+
+
+def _segments(win: dict[str, Any], owners: list[str], info: dict[str, dict[str, Any]],
+              start: int, stop: int) -> list[tuple[str, str, int, int]]:
+    """(owner, bogie role, segment start, segment stop) of each vehicle of a window [samples]."""
+    kind = str(win["kind"])
+    if len(owners) == 1:
+        role = {"lead": "lead", "trail": "trail"}.get(kind, kind.replace("bogie", "").strip() or kind)
+        m = re.search(r"\((\d+)\)$", owners[0])
+        if m:
+            role = f"articulated {m.group(1)}"
+        return [(owners[0], role, start, stop)]
+    if len(owners) != 2:
+        raise ParameterError(f"window {win['letter']}: cannot split a window of {len(owners)} vehicles")
+    la = NOMINAL_LENGTH_M[info[_owner_id(owners[0])]["kind"]]
+    lb = NOMINAL_LENGTH_M[info[_owner_id(owners[1])]["kind"]]
+    cut = start + int(round((stop - start) * la / (la + lb)))
+    return [(owners[0], "trail", start, cut), (owners[1], "lead", cut, stop)]
+
+
+def _window_context(task: RunTask, owners: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
+    """Per-window parameters a model-based method needs (only those it takes)."""
+    out: dict[str, Any] = {}
+    if "bogies" in defaults:
+        from trackaccel.synth.response import BogieSpec
+
+        specs = []
+        for o in owners:
+            v = task.owners[_owner_id(o)]
+            specs.append(BogieSpec(v["preset"], v["axle_load_t"], o))
+        out["bogies"] = tuple(specs)
+    if "speed_kmh" in defaults:
+        out["speed_kmh"] = float(task.speed_kmh)
+    if "site" in defaults:
+        out["site"] = int(task.site)
+    return out
+
+
+def _read_truth(path: str, n: int) -> np.ndarray:
+    from trackaccel.synth.recording import read_truth
+
+    _, disp, meta = read_truth(path)
+    if disp.size != n:
+        raise InputError(path, f"truth has {disp.size} samples, the recording {n}")
+    units = str((meta.get("units") or {}).get("disp_m", ""))
+    # early truth files stored the deflection positive down; trackaccel's convention is up
+    return -np.asarray(disp, dtype=float) if "positive down" in units else np.asarray(disp, dtype=float)
+
+
+def process_run(task: RunTask) -> dict[str, Any]:
+    """Process every window of one run and write its partition (atomically).
+
+    Parameters
+    ----------
+    task : RunTask
+
+    Returns
+    -------
+    dict
+        ``run``, ``file``, ``partition``, ``rows``, ``windows``, ``seconds``.
+
+    Raises
+    ------
+    InputError
+        Unreadable recording or truth, a record not in volts, or a window outside the record
+        (the message names the file).
+    """
+    from trackaccel.io import read
+    from trackaccel.signal.integrate import METHODS, displacement
+    from trackaccel.signal.peaks import excursions
+
+    _register_extra_methods()
+    t_start = time.perf_counter()
+    path = task.path
+    rec = read(path)
+    if rec.units != "V":
+        raise InputError(path, f"recording is in {rec.units}; the batch calibrates volts from the day's tone")
+    truth = _read_truth(task.truth_path, rec.n) if task.truth_path else None
+    defaults = METHODS[task.method].defaults
+    rows: list[dict[str, Any]] = []
+    plots: list[tuple[str, Any, Any, list]] = []
+    factor = float(task.calibration["factor"])
+    for win in task.windows:
+        s = int(round(float(win["start_s"]) * rec.fs))
+        e = int(round(float(win["end_s"]) * rec.fs))
+        if e > rec.n:
+            raise InputError(path, f"window {win['letter']} ({s}:{e} samples) lies outside the record "
+                                   f"({rec.n} samples, {rec.n / rec.fs:.3f} s)")
+        owners = str(win["vehicles"]).split("|")
+        ctx = _window_context(task, owners, defaults)
+        try:
+            res = displacement(rec, task.method, factor=factor, window=(s, e), polarity=task.polarity,
+                               **task.params, **ctx)
+        except ParameterError as err:
+            raise InputError(path, f"window {win['letter']}: {err}") from None
+        d = res.record.samples
+        a, b = res.peak_region
+        a, b = max(a, s), min(b, e)
+        wpk = excursions(d, a, b)
+        segs = _segments(win, owners, task.owners, s, e)
+        seg_rows = []
+        for owner, role, s0, s1 in segs:
+            lo, hi = max(a, s0), min(b, s1)
+            if hi <= lo:  # the peak region does not reach this vehicle's part
+                lo, hi = s0, s1
+            ex = excursions(d, lo, hi)
+            v = task.owners[_owner_id(owner)]
+            peak = 1e3 * ex.peak_m
+            low = high = None
+            if task.quantiles is not None:
+                q_lo, q_hi = task.quantiles
+                low, high = peak / (1 + q_hi), peak / (1 + q_lo)
+            true_pk = err_mm = rel = None
+            if truth is not None:
+                tx = excursions(truth, lo, hi)
+                true_pk = 1e3 * tx.peak_m
+                err_mm = peak - true_pk
+                rel = err_mm / true_pk if true_pk > 0 else None
+            row = {
+                "run": task.run, "window": str(win["letter"]), "vehicle": owner,
+                "vehicles": str(win["vehicles"]), "vehicle_class": v["vehicle_class"], "bogie": role,
+                "kind": str(win["kind"]), "speed_kmh": float(task.speed_kmh), "site": task.site,
+                "test": task.test, "date": task.date, "start_sample": s, "end_sample": e,
+                "segment_start": lo, "segment_end": hi,
+                "calibration_factor": factor, "calibration_source": task.calibration["source"],
+                "calibration_sha256": task.calibration["sha256"],
+                "calibration_quality": task.calibration["quality"],
+                "peak_down_mm": 1e3 * ex.down_m, "peak_up_mm": 1e3 * ex.up_m, "peak_displacement_mm": peak,
+                "peak_low_mm": low, "peak_high_mm": high, "window_peak_mm": 1e3 * wpk.peak_m,
+                "method": task.method, "preset": task.preset,
+                "params_json": json.dumps(_jsonable(task.params), sort_keys=True),
+                "input_file": path, "input_sha256": task.sha256,
+                "true_peak_mm": true_pk, "error_mm": err_mm, "rel_error": rel,
+                "truth_file": task.truth_path,
+            }
+            rows.append(row)
+            seg_rows.append(row)
+        if task.plots_dir:
+            plots.append((str(win["letter"]), res, (s, e), seg_rows))
+    _write_partition(task, rows)
+    if task.plots_dir:
+        for letter, res, (s, e), seg_rows in plots:
+            _save_window_plot(task, letter, res, (s, e), seg_rows, truth)
+    return {"run": task.run, "file": path, "partition": task.partition, "rows": len(rows),
+            "windows": len(task.windows), "seconds": time.perf_counter() - t_start}
+
+
+def _schema():
+    import pyarrow as pa
+
+    f64, i64, s = pa.float64(), pa.int64(), pa.string()
+    types = {
+        "run": i64, "window": s, "vehicle": s, "vehicles": s, "vehicle_class": s, "bogie": s, "kind": s,
+        "speed_kmh": f64, "site": i64, "test": i64, "date": s, "start_sample": i64, "end_sample": i64,
+        "segment_start": i64, "segment_end": i64, "calibration_factor": f64, "calibration_source": s,
+        "calibration_sha256": s, "calibration_quality": s, "peak_down_mm": f64, "peak_up_mm": f64,
+        "peak_displacement_mm": f64, "peak_low_mm": f64, "peak_high_mm": f64, "window_peak_mm": f64,
+        "method": s, "preset": s, "params_json": s, "input_file": s, "input_sha256": s,
+        "true_peak_mm": f64, "error_mm": f64, "rel_error": f64, "truth_file": s,
+    }
+    return pa.schema([(c, types[c]) for c in COLUMNS])
+
+
+def _write_partition(task: RunTask, rows: list[dict[str, Any]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    schema = _schema()
+    table = pa.Table.from_pylist(rows, schema=schema)
+    meta = {"key": task.key, "version": SCHEMA_VERSION, "run": task.run, "site": task.site,
+            "input": task.path, "sha256": task.sha256, "calibration": task.calibration,
+            "method": task.method, "preset": task.preset, "params": _jsonable(task.params),
+            "truth": task.truth_path, "truth_sha256": task.truth_sha256}
+    table = table.replace_schema_metadata({META_KEY: json.dumps(meta, sort_keys=True).encode()})
+    with atomic_path(task.partition) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+
+
+def partition_key(path: str | os.PathLike[str]) -> str | None:
+    """The key stored in a partition's metadata (None if missing or unreadable)."""
+    import pyarrow.parquet as pq
+
+    try:
+        md = pq.read_schema(path).metadata or {}
+        return json.loads(md[META_KEY]).get("key")
+    except (OSError, KeyError, ValueError, TypeError, Exception):  # noqa: BLE001 - any unreadable file
+        return None
+
+
+def _plot_path(task: RunTask, letter: str) -> Path:
+    return Path(task.plots_dir) / f"site={task.site}" / f"R{task.run}{letter}.png"
+
+
+def window_figure(res, window: tuple[int, int], rows: list[dict[str, Any]], truth: np.ndarray | None = None,
+                  title: str | None = None):
+    """Displacement of one window [mm] against time [s], with each vehicle's peak and the truth.
+
+    Parameters
+    ----------
+    res : DisplacementResult
+    window : (int, int) [samples]
+    rows : list of dict
+        The window's table rows (segments and peaks).
+    truth : ndarray [m], optional
+        True displacement of the whole record.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.figure import Figure
+
+    r = res.record
+    s, e = window
+    t = np.arange(s, e) / r.fs
+    fig = Figure(figsize=(8.0, 4.0), dpi=100)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(t, 1e3 * r.samples[s:e], lw=0.9, color="C0", label=f"{res.method} ({res.preset or 'custom'})")
+    if truth is not None:
+        ax.plot(t, 1e3 * truth[s:e], lw=0.8, color="k", ls="--", label="truth (synthetic)")
+    for i, row in enumerate(rows):
+        a, b = row["segment_start"], row["segment_end"]
+        ax.axvspan(a / r.fs, (b - 1) / r.fs, color=("0.93" if i % 2 == 0 else "0.86"), zorder=0)
+        ax.text((a + b) / 2 / r.fs, 0.02, f"{row['vehicle']} {row['peak_displacement_mm']:.2f} mm",
+                transform=ax.get_xaxis_transform(), ha="center", fontsize=8)
+    ax.axhline(0.0, color="0.5", lw=0.5)
+    ax.grid(True, lw=0.3)
+    ax.set_xlabel("Time [s]")
+    ax.set_ylabel("Sleeper displacement [mm] (up +)")
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _save_window_plot(task, letter, res, window, rows, truth) -> None:
+    fig = window_figure(res, window, rows, truth,
+                        title=f"R{task.run}{letter}  site {task.site}  {task.speed_kmh:g} km/h  "
+                              f"{rows[0]['vehicles'] if rows else ''}")
+    with atomic_path(_plot_path(task, letter)) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+
+
+# ----------------------------------------------------------------------------------------------
+# the batch
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BatchResult:
+    """Summary of a batch.
+
+    Attributes
+    ----------
+    processed : int
+        Runs computed (and partitions written) by this call.
+    skipped : int
+        Runs whose partition was up to date (cached).
+    failed : list of dict
+        ``{"file", "error"}`` per file that could not be used.
+    results : str
+        The partitioned results folder.
+    csv : str or None
+        The flat CSV copy.
+    manifest : str
+    rows : int
+        Rows in the table (all partitions of this batch).
+    wall_time_s : float [s]
+    method, preset : str
+    params : dict
+    executor : str
+    """
+
+    processed: int
+    skipped: int
+    failed: list[dict[str, str]]
+    results: str
+    csv: str | None
+    manifest: str
+    rows: int
+    wall_time_s: float
+    method: str
+    preset: str | None
+    params: dict[str, Any]
+    executor: str
+    runs: list[int] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(asdict(self))
+
+
+def _consist_info(catalog, test: int) -> dict[str, dict[str, Any]]:
+    from trackaccel.catalog import vehicle_class
+    from trackaccel.synth.recording import vehicle_model
+
+    out = {}
+    for row in catalog.consist_for_test(test).to_dicts():
+        preset, load, kind = vehicle_model(row)
+        out[str(row["short_id"])] = {"vehicle_id": str(row["vehicle_id"]),
+                                     "vehicle_class": vehicle_class(str(row["vehicle_id"])),
+                                     "kind": kind, "preset": preset, "axle_load_t": load}
+    return out
+
+
+def _clean_dict(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: _jsonable(v) for k, v in d.items() if not k.startswith("_")}
+
+
+def run_batch(
+    recordings_dir: str | os.PathLike[str] = "raw/recordings",
+    *,
+    catalog: str | os.PathLike[str] | None = None,
+    out: str | os.PathLike[str] = "results",
+    method: str | None = None,
+    preset: str | None = None,
+    params: dict[str, Any] | None = None,
+    executor: Any = "local",
+    force: bool = False,
+    plots: str | os.PathLike[str] | None = None,
+    csv: bool = True,
+    polarity: int = 1,
+    gain: float | None = None,
+    accelerometer_factor: float | None = None,
+    windows: Iterable[str] | None = None,
+) -> BatchResult:
+    """Calibrate, cut and integrate every run of a recordings folder into one results table.
+
+    Parameters
+    ----------
+    recordings_dir : path
+        Folder of recordings (``R<run>.<ext>``), tones (``R<cal run>_tone.<ext>``) and truths.
+    catalog : path, optional
+        Catalog folder (default ``raw/catalog``, see :func:`trackaccel.catalog.load_catalog`).
+    out : path
+        Results folder: ``site=N/run=M/part.parquet``, ``manifest.json``, ``results.csv``,
+        ``calibrations/test=N.json``.
+    method, preset : str, optional
+        Integration method or preset (not both); default the registry's default preset.
+    params : dict, optional
+        Overrides of the method's parameters.
+    executor : str or Executor
+        ``local`` (process pool), ``serial``, ``dask-local`` or ``dask://HOST:PORT``.
+    force : bool
+        Recompute every run and calibration even when up to date.
+    plots : path, optional
+        Folder for one displacement figure per window (``site=N/R<run><letter>.png``).
+    csv : bool
+        Write the flat CSV copy ``results.csv``.
+    polarity : {1, -1}
+        Sign applied to the acceleration (1: sensitive axis up, as the synthetic recordings).
+    gain, accelerometer_factor : float, optional
+        Calibration constants (default 1000 and the catalog's factor, 0.9987).
+    windows : iterable of str, optional
+        Only these window letters of every run (e.g. ``("B", "D")`` for a quick look); default
+        all. A run with none of them fails.
+
+    Returns
+    -------
+    BatchResult
+        Failures are listed, not raised: the batch goes on past a bad file.
+
+    Raises
+    ------
+    InputError, ParameterError
+        Only for what stops the whole batch: no recordings folder, a bad catalog, an unknown
+        method or preset, a bad executor spec.
+
+    References
+    ----------
+    Thesis 4.7-4.10 and Appendix 3.
+    """
+    from trackaccel.catalog import load_catalog
+    from trackaccel.executor import get_executor, is_failure
+
+    t0 = time.perf_counter()
+    if polarity not in (1, -1):
+        raise ParameterError(f"polarity must be 1 or -1, got {polarity!r}")
+    letters = None if windows is None else tuple(sorted({str(w).strip().upper() for w in windows}))
+    if letters is not None and not letters:
+        raise ParameterError("windows: give at least one window letter")
+    cat = load_catalog(catalog) if catalog is not None else load_catalog()
+    mname, pname, mparams = resolve_method(method, preset, **(params or {}))
+    quant = error_quantiles(mname, pname)
+    inv = discover(recordings_dir, cat)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _remove_temporaries(out)
+    failed: list[dict[str, str]] = [{"file": str(p), "error": msg} for p, msg in inv.failed]
+    for p, msg in inv.failed:
+        log.error("%s: %s", p, msg)
+
+    # 1. calibrate each day that has runs (cached by tone hash + parameters)
+    days: dict[int, DayCalibration | str] = {}
+    tests_needed = sorted({cat.test_for_run(r) for r in inv.runs})
+    for test in sorted(set(tests_needed) | set(inv.tones)):
+        if test not in inv.tones:
+            cal_run = int(cat.test_days.filter(cat.test_days["test"] == test)["calibration_run"][0])
+            days[test] = f"no calibration tone for test {test} (expected R{cal_run}_tone.<ext> in {recordings_dir})"
+            continue
+        tp = inv.tones[test]
+        cpath = out / CALIBRATION_DIR / f"test={test}.json"
+        try:
+            sha = file_sha256(tp)
+            cparams = calibration_params(cat, test, gain, accelerometer_factor)
+            key = params_hash({"sha256": sha, "params": cparams, "version": SCHEMA_VERSION})
+            dc = None if force else _cached_calibration(cpath, key)
+            if dc is None or dc.source != str(tp):
+                dc = calibrate_day(tp, test, cparams, sha256=sha)
+                atomic_write_text(cpath, json.dumps(_jsonable(asdict(dc)), indent=2, sort_keys=True) + "\n")
+            days[test] = dc
+        except TrackaccelError as err:
+            failed.append({"file": str(tp), "error": str(err)})
+            log.error("%s", err)
+            days[test] = f"calibration of test {test} failed ({tp.name})"
+
+    # 2. one task per run
+    tasks: list[RunTask] = []
+    cached: list[dict[str, Any]] = []
+    run_files: dict[int, Path] = {}
+    for run, path in sorted(inv.runs.items()):
+        info = cat.run(run)
+        test, site = int(info["test"]), int(info["site"])
+        run_files[run] = path
+        part = out / f"site={site}" / f"run={run}" / PARTITION_FILE
+        day = days.get(test)
+        if not isinstance(day, DayCalibration):
+            failed.append({"file": str(path), "error": f"{path}: {day}"})
+            log.error("%s: %s", path, day)
+            _drop_partition(part)
+            continue
+        try:
+            sha = file_sha256(path)
+            tpath = inv.truths.get(run)
+            tsha = file_sha256(tpath) if tpath else None
+        except OSError as err:
+            failed.append({"file": str(path), "error": f"{path}: cannot read: {err.strerror or err}"})
+            continue
+        wins = tuple(_clean_dict(w) for w in cat.windows_for_run(run).to_dicts()
+                     if letters is None or str(w["letter"]) in letters)
+        if not wins:
+            msg = f"{path}: run {run} has none of the windows {', '.join(letters or ())} in the catalog"
+            failed.append({"file": str(path), "error": msg})
+            log.error("%s", msg)
+            continue
+        owners = _consist_info(cat, test)
+        calib = {"factor": day.factor, "source": day.source, "sha256": day.sha256, "quality": day.quality,
+                 "key": day.key}
+        key = params_hash({
+            "version": SCHEMA_VERSION, "input": sha, "calibration": day.key, "method": mname,
+            "params": _jsonable(mparams), "quantiles": quant, "polarity": polarity,
+            "catalog": {"run": _clean_dict(info), "windows": wins, "owners": owners}, "truth": tsha,
+        })
+        task = RunTask(run=run, test=test, site=site, speed_kmh=float(info["speed_kmh"]), date=str(info["date"]),
+                       path=str(path), sha256=sha, windows=wins, owners=owners, calibration=calib,
+                       method=mname, preset=pname, params=mparams, quantiles=quant, polarity=polarity,
+                       truth_path=str(tpath) if tpath else None, truth_sha256=tsha, partition=str(part),
+                       key=key, plots_dir=str(plots) if plots else None)
+        up_to_date = (not force and part.is_file() and partition_key(part) == key
+                      and (not plots or all(_plot_path(task, str(w["letter"])).is_file() for w in wins)))
+        if up_to_date:
+            cached.append({"run": run, "file": str(path), "partition": str(part), "key": key})
+        else:
+            tasks.append(task)
+
+    # 3. process (in parallel), each worker writing its own partition
+    done: list[dict[str, Any]] = []
+    if tasks:
+        with get_executor(executor) as ex:
+            spec = ex.spec
+            outcomes = ex.map(process_run, tasks, desc="runs", return_exceptions=True)
+        for task, res in zip(tasks, outcomes, strict=True):
+            if is_failure(res):
+                msg = res.message if isinstance(res.error, TrackaccelError) else f"{task.path}: {res.kind}: {res.message}"
+                failed.append({"file": task.path, "error": msg})
+                log.error("%s", msg)
+                _drop_partition(Path(task.partition))  # its old results no longer describe the file
+            else:
+                done.append({**res, "key": task.key})
+    else:
+        spec = executor if isinstance(executor, str) else getattr(executor, "spec", str(executor))
+
+    # 4. manifest and flat copy (rewritten only when they change, so a rerun touches nothing)
+    entries = sorted(cached + [{"run": d["run"], "file": d["file"], "partition": d["partition"], "key": d["key"]}
+                               for d in done], key=lambda d: d["run"])
+    manifest = {
+        "format": "trackaccel-batch", "version": SCHEMA_VERSION, "recordings": str(recordings_dir),
+        "catalog": str(cat.path), "method": mname, "preset": pname, "params": _jsonable(mparams),
+        "quantiles": quant, "windows": list(letters) if letters else None,
+        "calibrations": {str(t): {"file": d.source, "sha256": d.sha256, "factor": d.factor, "key": d.key,
+                                  "quality": d.quality}
+                         for t, d in sorted(days.items()) if isinstance(d, DayCalibration)},
+        "partitions": {f"site={cat.run(e['run'])['site']}/run={e['run']}": {
+            "file": e["file"], "key": e["key"]} for e in entries},
+        "failed": failed,
+    }
+    mpath = out / MANIFEST
+    text = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+    if not mpath.is_file() or mpath.read_text(encoding="utf-8") != text:
+        atomic_write_text(mpath, text)
+    nrows, csv_path = _write_csv(out, [e["partition"] for e in entries], changed=bool(done) or force) if csv else (
+        _count_rows([e["partition"] for e in entries]), None)
+    return BatchResult(processed=len(done), skipped=len(cached), failed=failed, results=str(out),
+                       csv=str(csv_path) if csv_path else None, manifest=str(mpath), rows=nrows,
+                       wall_time_s=time.perf_counter() - t0, method=mname, preset=pname,
+                       params=_jsonable(mparams), executor=str(spec), runs=[e["run"] for e in entries])
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Remove the hidden temporaries a killed batch may leave (``.<name>.*.part``)."""
+    for p in out.rglob(".*.part"):
+        try:
+            p.unlink()
+            log.info("removed temporary %s left by an interrupted batch", p)
+        except OSError:
+            pass
+
+
+def _drop_partition(part: Path) -> None:
+    if part.is_file():
+        part.unlink()
+        log.warning("%s: removed (its input failed)", part)
+
+
+def _count_rows(parts: Iterable[str]) -> int:
+    import pyarrow.parquet as pq
+
+    return sum(pq.read_metadata(p).num_rows for p in parts)
+
+
+def _write_csv(out: Path, parts: list[str], changed: bool) -> tuple[int, Path | None]:
+    """Concatenate the partitions into ``results.csv`` (only if something changed or it is missing)."""
+    import polars as pl
+
+    path = out / CSV_NAME
+    if not parts:
+        return 0, None
+    df = read_results(parts)
+    text = df.write_csv()
+    if changed or not path.is_file() or path.read_text(encoding="utf-8") != text:
+        atomic_write_text(path, text)
+    _ = pl
+    return df.height, path
+
+
+def read_results(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]):
+    """The results table as one polars DataFrame, sorted by site, run, window and segment.
+
+    Parameters
+    ----------
+    source : path or iterable of paths
+        A results folder (every ``site=*/run=*/part.parquet``) or partition files.
+
+    Returns
+    -------
+    polars.DataFrame
+        The columns of :data:`COLUMNS`.
+    """
+    import polars as pl
+
+    if isinstance(source, (str, os.PathLike)):
+        root = Path(source)
+        if not root.is_dir():
+            raise InputError(root, "results folder not found")
+        parts = sorted(root.glob(f"site=*/run=*/{PARTITION_FILE}"))
+    else:
+        parts = [Path(p) for p in source]
+    if not parts:
+        return pl.DataFrame(schema={c: pl.from_arrow(_schema().empty_table())[c].dtype for c in COLUMNS})
+    df = pl.concat([pl.read_parquet(p) for p in parts], how="vertical")
+    return df.sort("site", "run", "start_sample", "segment_start")
+
+
+__all__ = [
+    "COLUMNS", "SCHEMA_VERSION", "BatchResult", "DayCalibration", "Inventory", "RunTask",
+    "calibrate_day", "calibration_params", "discover", "error_quantiles", "partition_key",
+    "process_run", "read_results", "resolve_method", "run_batch", "window_figure",
+]
