@@ -487,10 +487,8 @@ _RIGID_NAMES = {
     "bogie_w": "bogie bounce",
     "bogie_pitch": "bogie pitch",
     "bogie_roll": "bogie roll",
-    "sideframeA_w": "sideframe A bounce",
-    "sideframeA_pitch": "sideframe A pitch",
-    "sideframeB_w": "sideframe B bounce",
-    "sideframeB_pitch": "sideframe B pitch",
+    "sideframe_w": "sideframe bounce",
+    "sideframe_pitch": "sideframe pitch",
 }
 
 #: Share of a mode's kinetic energy in the wheelsets above which a track mode is "forced"
@@ -499,10 +497,15 @@ FORCED_SHARE = 0.10
 
 
 def dof_group(label: str) -> str:
-    """Energy group of a DOF label: a vehicle rigid-body DOF, ``wheelsets``, ``rail_w``,
+    """Energy group of a DOF label: a vehicle rigid-body DOF (the two sideframes of a three-piece
+    bogie together: ``sideframe_w``, ``sideframe_pitch``), ``wheelsets``, ``rail_w``,
     ``rail_theta`` or ``sleepers``."""
     if label in _RIGID_NAMES:
         return label
+    if label in ("sideframeA_w", "sideframeB_w"):
+        return "sideframe_w"
+    if label in ("sideframeA_pitch", "sideframeB_pitch"):
+        return "sideframe_pitch"
     if label.startswith(("wheel", "axle")):
         return "wheelsets"
     if label.startswith("rail"):
@@ -636,7 +639,11 @@ def label_modes(
                 out.append(f"sleeper bending, {kind}")
             continue
         if g in _RIGID_NAMES:
-            out.append(_RIGID_NAMES[g])
+            name = _RIGID_NAMES[g]
+            if g.startswith("sideframe"):
+                part = g.split("_")[1]
+                name += ", " + _across(phi[[idx[f"sideframeA_{part}"]]], phi[[idx[f"sideframeB_{part}"]]])
+            out.append(name)
             continue
         across = _across(phi[rA], phi[rB]) if rA.size else "symmetric"
         wheel_share = col[gi["wheelsets"]] if "wheelsets" in gi else 0.0
