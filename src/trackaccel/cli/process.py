@@ -86,14 +86,12 @@ def process(file, factor, calibration_path, window, highpass_hz, taper, pad, met
         factor = cal.calibration_factor
         cal_source = calibration_path
     rec = read(file, fs=fs)
-    if rec.units != "V":
-        factor = None if factor is None else factor
     win = parse_window(window, rec.fs)
     res = displacement(
         rec,
         method,
         preset=preset,
-        factor=factor if rec.units == "V" else None,
+        factor=factor,
         window=win,
         polarity=int(polarity),
         keep_stages=stages_path is not None,
