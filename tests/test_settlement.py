@@ -146,3 +146,167 @@ def test_bad_survey_rows(tmp_path, body, field):
     p.write_text(body)
     with pytest.raises(InputError, match=f"field '{field}'"):
         S.read_survey(p)
+
+
+# ---------------------------------------------------------------------------------------------
+# through the real model, on a shortened track (13 sleepers) with a few cells, to stay fast
+# ---------------------------------------------------------------------------------------------
+
+SMALL_TRAFFIC = """direction,speed_kmh,axle_load_t,bogies
+westbound,80,5.8,3
+eastbound,80,5.8,2
+westbound,100,21,5
+eastbound,120,14,0
+"""
+
+
+def short_base(defect: str = "site1", centre_bay: float = 7.2, kb: float = 30e6):
+    from trackaccel.model.params import ModelParams
+
+    return ModelParams().replace(track__n_sleepers=13, track__kb=kb, defect__name=defect,
+                                 defect__centre_bay=centre_bay, run__start_bay=1.0, run__end_bay=11.0)
+
+
+@pytest.fixture(scope="module")
+def small_traffic(tmp_path_factory):
+    p = tmp_path_factory.mktemp("traffic") / "traffic.csv"
+    p.write_text(SMALL_TRAFFIC)
+    return p
+
+
+@pytest.fixture(scope="module")
+def small_sweep(small_traffic):
+    return S.settlement_study(short_base(), S.read_traffic(small_traffic), site=1, executor="serial")
+
+
+@pytest.fixture(scope="module")
+def symmetric_defect(tmp_path_factory):
+    """A cosine dip 0.6 mm deep and 0.8 m long, symmetric about its origin."""
+    x = np.linspace(-0.4, 0.4, 41)
+    z = -0.3e-3 * (1 + np.cos(np.pi * x / 0.4))
+    p = tmp_path_factory.mktemp("defect") / "cosine.csv"
+    p.write_text("x_m,depth_m\n" + "".join(f"{a:.6f},{b:.9f}\n" for a, b in zip(x, z, strict=True)))
+    return p
+
+
+def test_symmetric_defect_same_energy_both_directions(symmetric_defect):
+    # defect at the model's centre (7 bays of 14), so travelling east is the mirror image of west
+    base = short_base(str(symmetric_defect), centre_bay=7.0)
+    cells = [S.TrafficCell("westbound", 100.0, 14.0, 1), S.TrafficCell("eastbound", 100.0, 14.0, 1)]
+    res = S.settlement_study(base, cells, executor="serial")
+    west, east = res.cells[0].energy_j, res.cells[1].energy_j
+    # identical problems up to the floating-point mirroring of the profile coordinates
+    np.testing.assert_allclose(east, west[::-1], rtol=1e-6, atol=1e-9)
+    assert east[:, 0].max() == pytest.approx(west[:, 0].max(), rel=1e-6)
+    assert east.sum() == pytest.approx(west.sum(), rel=1e-6)
+    # ... and the sleeper-by-sleeper pattern itself is not symmetric (the bogie's response lags the
+    # dip), so the check above would fail if a direction were run the wrong way round
+    assert np.max(np.abs(west - west[::-1])) > 0.05 * west.max()
+
+
+def test_deeper_dip_dissipates_more_and_perfect_rail_least():
+    from trackaccel.settlement import run_energy
+
+    base = short_base("site2").replace(run__speed_kmh=100.0)
+    from trackaccel.model.params import vehicle_preset
+
+    base = base.replace(vehicle=vehicle_preset("aqmh4247-14t"))
+    energies = {}
+    for scale in (0.5, 1.0, 1.5):
+        energies[scale] = run_energy(base.replace(defect__scale=scale))
+    perfect = run_energy(base.replace(defect__name="none"))
+    i0 = energies[1.0].report_sleeper
+    at = [perfect.energy_j[i0, 0]] + [energies[s].energy_j[i0, 0] for s in (0.5, 1.0, 1.5)]
+    tot = [perfect.energy_j.sum()] + [energies[s].energy_j.sum() for s in (0.5, 1.0, 1.5)]
+    assert np.all(np.diff(at) > 0), at  # Fig 5.3: no defect < 1/2 defect < full defect
+    assert np.all(np.diff(tot) > 0), tot
+    # perfect rail dissipates least at every sleeper end of the loaded rail
+    for s in (0.5, 1.0, 1.5):
+        assert np.all(perfect.energy_j[:, 0] <= energies[s].energy_j[:, 0] + 1e-9)
+
+
+def test_total_is_cells_times_bogies(small_sweep):
+    res = small_sweep
+    d = res.defect_rail
+    expect = sum(c.cell.bogies * c.energy_j[:, d] for c in res.cells)
+    np.testing.assert_allclose(res.energy_j_per_sleeper, expect, rtol=1e-12)
+    expect_p = sum(c.cell.bogies * c.energy_perfect_j[:, d] for c in res.cells)
+    np.testing.assert_allclose(res.energy_perfect_j_per_sleeper, expect_p, rtol=1e-12)
+    # a cell with 0 bogies is run (it is in the energy figures) but adds nothing
+    assert res.model_runs == 2 * len(res.cells) == 8
+    # over perfect rail the energy is the same at every fully passed sleeper, within a few %
+    ep = np.asarray(res.energy_perfect_j_per_sleeper)[np.asarray(res.complete)]
+    assert ep.size >= 3 and np.ptp(ep) < 0.05 * ep.mean()
+    # and the defect sleeper dissipates more than over perfect rail
+    i0 = res.sleeper_offsets.index(0)
+    assert res.energy_j_per_sleeper[i0] > 1.5 * res.energy_perfect_j_per_sleeper[i0]
+
+
+def test_settlement_is_rate_times_energy_in_the_study(small_sweep, small_traffic):
+    res = small_sweep
+    e = np.asarray(res.energy_j_per_sleeper)
+    np.testing.assert_allclose(res.settlement_mm_per_sleeper, 23.8 * e / 1e6, rtol=1e-12)
+    ep = np.asarray(res.energy_perfect_j_per_sleeper)
+    np.testing.assert_allclose(res.differential_settlement_mm_per_sleeper, 23.8 * (e - ep) / 1e6, rtol=1e-12, atol=1e-15)
+
+
+def test_survey_regression_through_the_study(small_sweep, small_traffic, tmp_path):
+    # a survey made from the sweep's own energies: settlement = 0.3 mm + 20 mm/MJ x energy, after
+    # 28 days (one traffic period); the study must find that line again
+    res = small_sweep
+    rows = ["sleeper,date,settlement_mm"]
+    for off, e in zip(res.sleeper_offsets, res.energy_j_per_sleeper, strict=True):
+        rows.append(f"{off},1990-11-01,0")
+        rows.append(f"{off},1990-11-29,{0.3 + 20.0 * e / 1e6:.12f}")
+    p = tmp_path / "survey.csv"
+    p.write_text("\n".join(rows) + "\n")
+    again = S.settlement_study(short_base(), S.read_traffic(small_traffic), site=1, executor="serial",
+                               survey=S.read_survey(p))
+    assert again.regression.slope_mm_per_mj == pytest.approx(20.0, rel=1e-6)
+    assert again.rate_mm_per_mj == pytest.approx(20.0, rel=1e-6)
+    assert again.regression.intercept_mm == pytest.approx(0.3, abs=1e-6)
+
+
+def test_dask_local_cluster_gives_the_local_pool_numbers(small_traffic):
+    from trackaccel.executor import get_executor
+
+    cells = S.read_traffic(small_traffic)[:2]
+    with get_executor("local", workers=2) as ex:
+        pool = S.settlement_study(short_base(), cells, site=1, executor=ex)
+    with get_executor("dask-local", workers=1) as ex:
+        dask = S.settlement_study(short_base(), cells, site=1, executor=ex)
+        assert ex.spec == "dask-local"
+    # the same pure function on the same arguments: bit-for-bit the same
+    assert dask.energy_j_per_sleeper == pool.energy_j_per_sleeper
+    for a, b in zip(dask.cells, pool.cells, strict=True):
+        np.testing.assert_array_equal(a.energy_j, b.energy_j)
+        np.testing.assert_array_equal(a.energy_perfect_j, b.energy_perfect_j)
+
+
+def test_cli_settlement_json_and_figures(small_traffic, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+    from matplotlib.image import imread
+
+    from trackaccel.cli import main
+    from trackaccel.model.params import save_params
+
+    params = save_params(short_base(), tmp_path / "p.toml", extra={"fit": {"site": 1, "kb_n_per_m": 30e6}})
+    figs = tmp_path / "figs"
+    r = CliRunner().invoke(main, ["settlement", "--site", "1", "--params", str(params), "--traffic", str(small_traffic),
+                                  "--executor", "serial", "--plot-dir", str(figs), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    for key in ("energy_j_per_sleeper", "settlement_mm_per_sleeper", "model_runs", "wall_time_s"):
+        assert key in d
+    assert len(d["energy_j_per_sleeper"]) == len(d["settlement_mm_per_sleeper"]) == 13
+    assert d["model_runs"] == 8 and d["wall_time_s"] > 0
+    assert len(d["figures"]) == 5
+    for f in d["figures"]:
+        img = imread(f)
+        assert img.shape[0] > 100 and img.shape[1] > 100
+    # a fit file for another site is refused in one line
+    r = CliRunner().invoke(main, ["settlement", "--site", "2", "--params", str(params), "--traffic", str(small_traffic),
+                                  "--executor", "serial"])
+    assert r.exit_code == 2 and "fitted for site 1" in r.stderr and len(r.stderr.strip().splitlines()) == 1
