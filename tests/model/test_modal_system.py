@@ -231,3 +231,23 @@ def test_short_model_and_result_serialisation() -> None:
     assert d["frequencies_hz"] == sorted(d["frequencies_hz"]) and len(d["labels"]) == 5
     assert d["provenance"]["steps"][0]["name"] == "modes"
     assert isinstance(r.parameters, dict) and isinstance(ModelParams(), ModelParams)
+
+
+@pytest.mark.parametrize("kb", [17e6, 35e6])
+def test_body_mode_wavelengths_of_section_5_5(kb: float) -> None:
+    """Section 5.5: at 110 km/h the body's vertical and roll modes have wavelengths of 30 and 18
+    rail bays of 0.66 m. With TREIG4's body roll inertia ``mv sss^2 / 12`` (the listing's
+    ``M1(165+32,165+32)=mv*sss^2/12``) the model gives 30.47 and 17.59 bays with TREIG4's
+    kb = 17 MN/m and 30.33 and 17.51 with the default 35 MN/m: the thesis's whole-bay figures
+    (+-0.5 bay) hold. (At 43 MN/m roll is 17.50 bays, on the rounding edge, so not tested.)
+    The default box-shaped roll inertia gives 32 bays: see docs/modal.md."""
+    import dataclasses
+
+    p = default_params()
+    v = p.vehicle
+    p = p.replace(vehicle=dataclasses.replace(v, I_body_roll=v.mv * v.sss**2 / 12), track__kb=kb)
+    r = modes(p, n_modes=2)
+    f = dict(zip(r.labels, r.frequencies_hz, strict=True))
+    speed = 110 / 3.6
+    assert abs(speed / f["body bounce"] / 0.66 - 30) < 0.5
+    assert abs(speed / f["body roll"] / 0.66 - 18) < 0.5
