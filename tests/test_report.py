@@ -273,3 +273,17 @@ def test_cli_report_json_and_errors(tmp_path):
     assert r.exit_code == 2 and "--site" in r.output
     r = runner.invoke(main, ["report", "--help"])
     assert r.exit_code == 0 and "Examples" in r.output and "--site" in r.output
+
+
+def test_site1_damping_shows_the_thesis_cells(tmp_path):
+    import math
+
+    kw = gather_site_inputs(1, catalog=CATALOG, records=None, with_stats=False)
+    rep = build_site_report(1, out_dir=tmp_path, **kw)
+    html = rep.html.read_text(encoding="utf-8")
+    # the withheld "Decrement %" cells of Tables 4.5/4.6, by the printed formula (1/2) log10(x0/x2)
+    for x0, x2 in ((0.0240, 0.0101), (0.0208, 0.0050), (0.0257, 0.0093), (0.0189, 0.0060)):
+        cell = 100 * math.log10(x0 / x2) / 2
+        assert f"{cell:.5g}" in html, cell
+    assert "thesis convention 24.2 %" in html  # "the average of these decrements is 24 %"
+    assert "damping ratio 8.8 % of critical (standard)" in html

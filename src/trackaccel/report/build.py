@@ -214,11 +214,24 @@ def build_site_report(
         "pdf_pages": pages,
         "trackaccel_version": __version__,
     }
-    atomic_write_text(site_dir / "summary.json", json.dumps(summary, indent=2))
+    summary_path = atomic_write_text(site_dir / "summary.json", json.dumps(summary, indent=2))
     index = write_index(out)
+    for p in (html_path, pdf_path, summary_path, index):
+        _readable(p)
     log.info("site %d report: %s (%d PDF pages, %d figures)", site, html_path, pages, len(doc.images))
     return SiteReport(site=site, html=html_path, pdf=pdf_path, index=index, sections=tuple(p.key for p in parts),
                       pdf_pages=pages, figures=len(doc.images), provenance=prov)
+
+
+def _readable(path: Path) -> None:
+    """Give a report file the usual permissions (rw-r--r-- under the umask): the atomic writer's
+    temporary files are private (0600), but a report is meant to be shared or served."""
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.chmod(path, 0o666 & ~umask)
+    except OSError:  # pragma: no cover - e.g. a file system without permissions
+        pass
 
 
 def write_index(out_dir: str | os.PathLike[str]) -> Path:

@@ -163,15 +163,33 @@ def _float_or_none(v: Any) -> float | None:
     return f if np.isfinite(f) else None
 
 
+#: Vibrating mass of the equivalent damper [kg]: 31 kg of rail and 143 kg of half sleeper (thesis 4.11.5).
+DAMPING_MASS_KG = 31.0 + 143.0
+
+
+def site_kb(catalog: Any, site: int) -> float | None:
+    """The thesis's ballast stiffness of ``site`` (4.11.6, ``track_parameters.csv``) [N/m], or None."""
+    rows = catalog.track_parameters.filter(pl.col("symbol") == "kb")
+    for r in rows.iter_rows(named=True):
+        if str(site) in str(r["site"]).split("/") or str(r["site"]) == "all":
+            return float(r["value"]) * 1e6  # printed in MN/m
+    return None
+
+
 def thesis_damping(catalog: Any, site: int) -> list[DampingEstimate]:
-    """Tables 4.5 and 4.6 of the site as :class:`DampingEstimate` (thesis convention shown beside)."""
+    """Tables 4.5 and 4.6 of the site as :class:`DampingEstimate` (thesis convention shown beside).
+
+    The equivalent damping constant uses the site's thesis stiffness (4.11.6) and
+    :data:`DAMPING_MASS_KG`.
+    """
     from trackaccel.signal.damping import damping_from_peaks
 
     peaks = catalog.damping_peaks.filter(pl.col("site") == site)
+    k = site_kb(catalog, site)
     out = []
     for (table, run, n), grp in peaks.group_by(["table", "run", "n_cycles"], maintain_order=True):
         pairs = [(float(a), float(b)) for a, b in zip(grp["peak_1st_x0_v"], grp["peak_3rd_x2_v"], strict=True)]
-        res = damping_from_peaks(pairs, int(n))
+        res = damping_from_peaks(pairs, int(n), k=k, m=DAMPING_MASS_KG if k else None)
         out.append(DampingEstimate(label=f"{table}", run=int(run), result=res, source=display_path(catalog.file("damping_peaks"))))
     return out
 
@@ -266,7 +284,8 @@ def gather_site_inputs(
             skipped.append(f"{p}: {err}")
             continue
         try:
-            res = analyse_record(rec)
+            k = site_kb(cat, site)
+            res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
             damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=str(p),
                                            samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
         except TrackaccelError as err:

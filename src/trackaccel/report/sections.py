@@ -286,6 +286,7 @@ def damping_section(estimates: Sequence[DampingEstimate]) -> Section:
             None if r.fit is None else f"{100 * r.fit.damping_ratio:.2f} ± {100 * r.fit.damping_ratio_sd:.2f}",
             r.frequency_hz, r.thesis_decrement_percent,
             None if r.equivalent_damping_n_s_per_m is None else r.equivalent_damping_n_s_per_m / 1e3,
+            None if r.k_n_per_m is None else r.k_n_per_m / 1e6, r.m_kg,
             e.source,
         ))
         if r.method == "record" and e.samples is not None and e.fs:
@@ -293,6 +294,11 @@ def damping_section(estimates: Sequence[DampingEstimate]) -> Section:
                 plot_damping(e.samples, e.fs, r, units=e.units),
                 f"{e.label}: the free-vibration stretch with its peaks and the fitted envelope [{e.units} against s]",
             ))
+    series_rows = tuple(
+        (e.label, sd.sign, sd.x0, sd.xn, sd.n_cycles, sd.log_decrement, 100.0 * sd.damping_ratio,
+         100.0 * sd.thesis_decrement)
+        for e in estimates for sd in e.result.series
+    )
     peak_only = [(e.label, e.result) for e in estimates if e.result.method == "peaks"]
     if peak_only:
         images.append(figure_image(
@@ -309,14 +315,37 @@ def damping_section(estimates: Sequence[DampingEstimate]) -> Section:
     )
     if not estimates:
         paras = paras + ("No free-vibration record of this site: the thesis found two (runs 76 and 67, both site 1).",)
+    if series_rows:
+        thesis_mean = float(np.mean([r[7] for r in series_rows]))
+        zeta_mean = float(np.mean([r[6] for r in series_rows]))
+        ks = {(e.result.k_n_per_m, e.result.m_kg) for e in estimates if e.result.k_n_per_m}
+        c_txt = ""
+        if len(ks) == 1:
+            (k, m), = ks
+            c_std = 2 * math.sqrt(k * m) * zeta_mean / 100 / 1e3
+            c_th = 2 * math.sqrt(k * m) * thesis_mean / 100 / 1e3
+            c_txt = (f" With k = {k / 1e6:g} MN/m (the site's thesis stiffness) and m = {m:g} kg (31 kg rail + 143 kg "
+                     f"half sleeper, 4.11.5) these give c = {c_std:.1f} kN s/m (standard) and {c_th:.1f} kN s/m "
+                     "(thesis convention).")
+        paras = paras + (
+            f"Mean over the {len(series_rows)} peak series: damping ratio {zeta_mean:.1f} % of critical (standard); "
+            f"thesis convention {thesis_mean:.1f} % (the thesis: 'the average of these decrements is 24 %', the "
+            "model's ballast damping)." + c_txt,
+        )
     srcs = sorted({e.source for e in estimates if e.source})
+    per_series = Table(
+        ("estimate", "series", "x0 [V]", "xn [V]", "n [cycles]", "log decrement [-]", "damping ratio [% of critical]",
+         "thesis decrement [%] (thesis convention)"),
+        series_rows, caption="Per peak series (the thesis's Tables 4.5/4.6 cells)", source="; ".join(srcs),
+    )
     table = Table(
         ("estimate", "method", "n [cycles]", "upper x0 [V]", "upper xn [V]", "lower x0 [V]", "lower xn [V]",
          "log decrement [-]", "damping ratio [% of critical]", "fit zeta ± 1 sd [%]", "frequency [Hz]",
-         "thesis decrement [%] (thesis convention)", "damping constant [kN s/m]", "source"),
+         "thesis decrement [%] (thesis convention)", "damping constant [kN s/m]", "k [MN/m]", "m [kg]", "source"),
         tuple(rows), caption="Damping estimates", source="; ".join(srcs),
     )
-    return Section("damping", "Damping (logarithmic decrement)", paras, (table,) if rows else (), tuple(images))
+    return Section("damping", "Damping (logarithmic decrement)", paras, (table, per_series) if rows else (),
+                   tuple(images))
 
 
 # ----------------------------------------------------------------------------------------------
