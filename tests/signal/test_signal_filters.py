@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 
 from trackaccel.errors import ParameterError
-from trackaccel.signal.filters import butter_highpass_sos, highpass_gain_zero_phase, highpass_zero_phase
+from trackaccel.signal.filters import (
+    butter_highpass_sos,
+    highpass_gain_zero_phase,
+    highpass_zero_phase,
+)
 from trackaccel.signal.window import remove_endpoint_line
 
 FS = 32000.0

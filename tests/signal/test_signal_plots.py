@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from trackaccel.errors import ParameterError
-from trackaccel.plots.signal import calibration_figure, displacement_figure, record_title, stages_figure
+from trackaccel.plots.signal import (
+    calibration_figure,
+    displacement_figure,
+    record_title,
+    stages_figure,
+)
 from trackaccel.record import ChannelMeta, Record
 from trackaccel.signal.calibrate import calibrate
 from trackaccel.signal.integrate import displacement

@@ -139,4 +139,3 @@ __all__ = [
     "write_matlab",
     "write_parquet",
 ]
-_unused = (Path, TIME_REL_TOL)
