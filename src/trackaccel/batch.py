@@ -472,6 +472,11 @@ def process_run(task: RunTask) -> dict[str, Any]:
     rec = read(path)
     if rec.units != "V":
         raise InputError(path, f"recording is in {rec.units}; the batch calibrates volts from the day's tone")
+    for win in task.windows:  # every window inside the record before any work
+        s, e = int(round(float(win["start_s"]) * rec.fs)), int(round(float(win["end_s"]) * rec.fs))
+        if not 0 <= s < e <= rec.n:
+            raise InputError(path, f"window {win['letter']} ({s}:{e} samples) lies outside the record "
+                                   f"({rec.n} samples, {rec.n / rec.fs:.3f} s)")
     truth = _read_truth(task.truth_path, rec.n) if task.truth_path else None
     defaults = METHODS[task.method].defaults
     rows: list[dict[str, Any]] = []
@@ -480,9 +485,6 @@ def process_run(task: RunTask) -> dict[str, Any]:
     for win in task.windows:
         s = int(round(float(win["start_s"]) * rec.fs))
         e = int(round(float(win["end_s"]) * rec.fs))
-        if e > rec.n:
-            raise InputError(path, f"window {win['letter']} ({s}:{e} samples) lies outside the record "
-                                   f"({rec.n} samples, {rec.n / rec.fs:.3f} s)")
         owners = str(win["vehicles"]).split("|")
         ctx = _window_context(task, owners, defaults)
         try:

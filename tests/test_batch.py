@@ -1,0 +1,318 @@
+"""Batch processing (trackaccel.batch, trackaccel batch).
+
+The recordings are short synthetic runs made here with the synth engineer's chain (the first
+bogie windows, B and D, of catalog runs 96 at site 2 and 120 at site 4, through the realistic
+measurement chain, with their calibration tones and truths), written as Parquet so the tests are
+fast. The true calibration factor and the true displacement are known, so the table's
+calibration factor, true peak and error columns are checked against independent computations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from trackaccel import batch as B
+from trackaccel.catalog import load_catalog
+from trackaccel.provenance import file_sha256
+
+RUNS = {96: 2, 120: 3}  # run -> test day (run 96: site 2; run 120: site 4)
+LETTERS = ("B", "D")
+FS = 32000.0
+
+
+def _write_truth(path: Path, disp: np.ndarray, acc: np.ndarray) -> None:
+    t = np.arange(disp.size) / FS
+    tbl = pa.table({"time_s": t, "disp_m": disp, "acc_m_s2": acc})
+    meta = {"synthetic": True, "units": {"disp_m": "m (positive up: deflection is negative)"}}
+    tbl = tbl.replace_schema_metadata({b"trackaccel.truth": json.dumps(meta).encode()})
+    pq.write_table(tbl, path)
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    """Short synthetic runs 96 and 120 (windows B and D), tones of tests 2 and 3, truths."""
+    from trackaccel.io import write_parquet
+    from trackaccel.record import ChannelMeta, Record
+    from trackaccel.synth.chain import measure, tone
+    from trackaccel.synth.recording import chain_for_test, plan_run, truth_for_plan
+
+    cat = load_catalog()
+    d = tmp_path_factory.mktemp("recordings")
+    info = {"true_factor": {}, "truth": {}}
+    for test in sorted(set(RUNS.values())):
+        chain = chain_for_test(test, "realistic")
+        out = tone(chain, seed=100 + test, duration_s=0.5)
+        cal_run = int(cat.test_days.filter(pl.col("test") == test)["calibration_run"][0])
+        write_parquet(Record(out.volts, FS, "V", ChannelMeta(run=cal_run)), d / f"R{cal_run}_tone.parquet")
+        info["true_factor"][test] = out.info["true_factor"]
+    for run, test in RUNS.items():
+        plan = plan_run(cat, run)
+        wins = cat.windows_for_run(run).filter(pl.col("letter").is_in(LETTERS))
+        end_s = float(wins["end_s"].max()) + 0.3
+        bogies = tuple(b for b in plan.bogies if b.t_centre_s < end_s + 0.5)
+        plan = dataclasses.replace(plan, bogies=bogies, n_samples=int(end_s * FS))
+        truth = truth_for_plan(plan)
+        out = measure(truth.acc, chain_for_test(test, "realistic"), np.random.SeedSequence([7, run]))
+        write_parquet(Record(out.volts, FS, "V", ChannelMeta(run=run, site=plan.site)), d / f"R{run}.parquet")
+        _write_truth(d / f"R{run}.truth.parquet", truth.disp, truth.acc)
+        info["truth"][run] = truth.disp
+    (d / "README.md").write_text("synthetic test recordings\n")
+    return d, info
+
+
+def _batch(rec_dir, out, **kw):
+    kw.setdefault("preset", "thesis")
+    kw.setdefault("executor", "serial")
+    kw.setdefault("windows", LETTERS)
+    return B.run_batch(rec_dir, out=out, **kw)
+
+
+def _mtimes(folder: Path) -> dict[str, int]:
+    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def first(recordings, tmp_path_factory):
+    rec_dir, _ = recordings
+    out = tmp_path_factory.mktemp("results")
+    return _batch(rec_dir, out), out
+
+
+def test_table_schema_and_partitioning(first, recordings):
+    res, out = first
+    rec_dir, info = recordings
+    assert res.failed == [] and res.processed == 2 and res.skipped == 0
+    cat = load_catalog()
+    parts = sorted(out.rglob("*.parquet"))
+    assert [p.relative_to(out).as_posix() for p in parts] == ["site=2/run=96/part.parquet",
+                                                             "site=4/run=120/part.parquet"]
+    for p in parts:
+        t = pq.read_table(p)
+        assert tuple(t.column_names) == B.COLUMNS
+        df = pl.from_arrow(t)
+        site = int(p.parent.parent.name.split("=")[1])
+        run = int(p.parent.name.split("=")[1])
+        assert set(df["site"]) == {site} and set(df["run"]) == {run}
+        assert set(df["window"]) == set(LETTERS)
+        assert set(df["speed_kmh"]) == {float(cat.run(run)["speed_kmh"])}
+        assert set(df["input_sha256"]) == {file_sha256(rec_dir / f"R{run}.parquet")}
+        assert B.partition_key(p) is not None
+        # one row per vehicle: the lead window B has one, the pair window D two, split contiguously
+        for letter, g in df.group_by("window"):
+            w = cat.windows_for_run(run).filter(pl.col("letter") == letter[0]).row(0, named=True)
+            owners = w["vehicles"].split("|")
+            assert g["vehicle"].to_list() == owners
+            assert (g["start_sample"] == int(w["start_s"] * FS)).all()
+            segs = list(zip(g["segment_start"], g["segment_end"], strict=True))
+            assert all(w["start_s"] * FS <= a < b <= w["end_s"] * FS for a, b in segs)
+            if len(segs) == 2:
+                assert segs[0][1] == segs[1][0]
+            # the window's peak is the largest of its vehicles' peaks
+            assert g["window_peak_mm"].max() == pytest.approx(g["peak_displacement_mm"].max(), rel=1e-12)
+        assert np.allclose(df["peak_displacement_mm"], np.maximum(df["peak_down_mm"], df["peak_up_mm"]))
+        assert json.loads(df["params_json"][0]) == res.params
+        assert set(df["method"]) == {"fft"} and set(df["preset"]) == {"thesis"}
+        # true peak: the largest excursion of the truth over the vehicle's segment, computed here
+        d = info["truth"][run]
+        for r in df.iter_rows(named=True):
+            seg = d[r["segment_start"]:r["segment_end"]]
+            true_mm = 1e3 * max(-seg.min(), seg.max(), 0.0)
+            assert r["true_peak_mm"] == pytest.approx(true_mm, rel=1e-12)
+            assert r["error_mm"] == pytest.approx(r["peak_displacement_mm"] - true_mm, abs=1e-12)
+            assert r["rel_error"] == pytest.approx(r["error_mm"] / true_mm, rel=1e-12)
+            # a GM bogie at 110-120 km/h deflects the sleeper by millimetres, not microns or metres
+            assert 0.3 < true_mm < 10
+    # the flat CSV copy holds the same table
+    csv = pl.read_csv(out / B.CSV_NAME, infer_schema_length=None)
+    table = B.read_results(out)
+    assert csv.height == table.height == res.rows == 6
+    assert np.allclose(csv["peak_displacement_mm"], table["peak_displacement_mm"], rtol=1e-12)
+    man = json.loads((out / B.MANIFEST).read_text())
+    assert set(man["partitions"]) == {"site=2/run=96", "site=4/run=120"}
+
+
+def test_calibration_factor_from_tone_matches_truth(first, recordings):
+    _, out = first
+    _, info = recordings
+    df = B.read_results(out)
+    for test, true_f in info["true_factor"].items():
+        f = df.filter(pl.col("test") == test)["calibration_factor"].unique().to_list()
+        assert len(f) == 1
+        # the issue's bound: the tone calibration within 0.2 % of the factor that made the record
+        assert f[0] == pytest.approx(true_f, rel=2e-3)
+    assert set(df["calibration_source"].map_elements(lambda s: Path(s).name, return_dtype=pl.String)) == {
+        "R85_tone.parquet", "R112_tone.parquet"}
+
+
+def test_rerun_recomputes_nothing(first, recordings):
+    _, out = first
+    rec_dir, _ = recordings
+    before = _mtimes(out)
+    res = _batch(rec_dir, out)
+    assert res.processed == 0 and res.skipped == 2 and res.failed == []
+    assert res.rows == 6
+    assert _mtimes(out) == before  # not one file of the results folder was rewritten
+
+
+def test_changing_method_or_input_reprocesses(recordings, tmp_path):
+    rec_dir, _ = recordings
+    out = tmp_path / "out"
+    a = _batch(rec_dir, out)
+    peaks_thesis = B.read_results(out)["peak_displacement_mm"].to_numpy()
+    b = _batch(rec_dir, out, preset="time-domain")
+    assert (a.processed, b.processed, b.skipped) == (2, 2, 0)
+    df = B.read_results(out)
+    assert set(df["method"]) == {"time"} and set(df["preset"]) == {"time-domain"}
+    assert not np.allclose(df["peak_displacement_mm"].to_numpy(), peaks_thesis)
+    # a changed method parameter is a changed method
+    c = _batch(rec_dir, out, preset=None, method="fft", params={"highpass_hz": 5.0})
+    assert c.processed == 2
+    assert json.loads(B.read_results(out)["params_json"][0])["highpass_hz"] == 5.0
+    # a changed recording reprocesses only its own run
+    rec2 = tmp_path / "rec"
+    shutil.copytree(rec_dir, rec2)
+    out2 = tmp_path / "out2"
+    _batch(rec2, out2)
+    t = pq.read_table(rec2 / "R96.parquet")
+    x = t["samples"].to_numpy().copy()
+    x[1000] += 1e-3
+    pq.write_table(t.set_column(0, "samples", pa.array(x)), rec2 / "R96.parquet")
+    d = _batch(rec2, out2)
+    assert (d.processed, d.skipped) == (1, 1)
+
+
+def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
+    rec_dir, _ = recordings
+    rec = tmp_path / "rec"
+    shutil.copytree(rec_dir, rec)
+    (rec / "R96.parquet").write_bytes(b"PAR1 this is not a parquet file")
+    res = _batch(rec, tmp_path / "out")
+    assert res.processed == 1 and len(res.failed) == 1
+    f = res.failed[0]
+    assert Path(f["file"]).name == "R96.parquet"
+    assert "R96.parquet" in f["error"] and "\n" not in f["error"]
+    assert sorted(p.relative_to(tmp_path / "out").as_posix() for p in (tmp_path / "out").rglob("*.parquet")) == [
+        "site=4/run=120/part.parquet"]
+
+    # a recording shorter than its windows, and a day without its tone
+    rec3 = tmp_path / "rec3"
+    shutil.copytree(rec_dir, rec3)
+    from trackaccel.io import read, write_parquet
+
+    write_parquet(read(rec3 / "R96.parquet").slice_samples(0, 50000), rec3 / "R96.parquet")  # D ends at 60000
+    (rec3 / "R112_tone.parquet").unlink()
+    res = _batch(rec3, tmp_path / "out3")
+    errors = {Path(f["file"]).name: f["error"] for f in res.failed}
+    assert set(errors) == {"R96.parquet", "R120.parquet"}
+    assert "window D" in errors["R96.parquet"] and "outside the record" in errors["R96.parquet"]
+    assert "no calibration tone for test 3" in errors["R120.parquet"] and "R112_tone" in errors["R120.parquet"]
+    assert res.processed == 0
+
+
+def test_kill_leaves_only_complete_partitions_and_resume_completes(recordings, tmp_path, monkeypatch):
+    rec_dir, _ = recordings
+    out = tmp_path / "out"
+    real = pq.write_table
+    calls = {"n": 0}
+
+    def dying_write(table, where, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second partition: half a file, then the process is "killed"
+            Path(where).write_bytes(b"PAR1" + b"\0" * 100)
+            raise KeyboardInterrupt
+        return real(table, where, *a, **kw)
+
+    monkeypatch.setattr(pq, "write_table", dying_write)
+    with pytest.raises(KeyboardInterrupt):
+        _batch(rec_dir, out)
+    monkeypatch.setattr(pq, "write_table", real)
+    files = [p for p in out.rglob("*") if p.is_file()]
+    parts = [p for p in files if p.name == B.PARTITION_FILE]
+    assert len(parts) == 1 and pq.read_table(parts[0]).num_rows == 3  # complete: B (1) + D (2)
+    assert not [p for p in files if p.suffix == ".part"]  # the temporary is gone
+    # a hard kill (SIGKILL) can leave a temporary behind: the next run removes it
+    (out / "site=4" / "run=120").mkdir(parents=True, exist_ok=True)
+    stray = out / "site=4" / "run=120" / ".part.parquet.x1y2.part"
+    stray.write_bytes(b"PAR1")
+    res = _batch(rec_dir, out)
+    assert (res.processed, res.skipped, res.failed) == (1, 1, [])
+    assert not stray.exists()
+    assert B.read_results(out).height == 6
+
+
+def test_results_feed_site_statistics(first):
+    from trackaccel.stats import site_statistics
+
+    _, out = first
+    table = B.read_results(out)
+    st = site_statistics(out)  # the partitioned folder, as `trackaccel stats results/` reads it
+    assert set(zip(st["site"], st["vehicle_class"], strict=True)) == {(2, "GM"), (4, "GM")}
+    for r in st.iter_rows(named=True):
+        g = table.filter((pl.col("site") == r["site"]) & (pl.col("vehicle_class") == r["vehicle_class"]))
+        # unit "run": one observation per run, the largest peak of the class in the run
+        assert r["n"] == g["run"].n_unique() == 1
+        assert r["mean_mm"] == pytest.approx(g["peak_displacement_mm"].max(), rel=1e-12)
+
+
+def test_plots_per_window(recordings, tmp_path):
+    rec_dir, _ = recordings
+    res = _batch(rec_dir, tmp_path / "out", plots=tmp_path / "figs", windows=("D",))
+    pngs = sorted(p.relative_to(tmp_path / "figs").as_posix() for p in (tmp_path / "figs").rglob("*.png"))
+    assert pngs == ["site=2/R96D.png", "site=4/R120D.png"]
+    assert all((tmp_path / "figs" / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert res.processed == 2
+    again = _batch(rec_dir, tmp_path / "out", plots=tmp_path / "figs", windows=("D",))
+    assert again.processed == 0
+
+
+def test_unknown_method_and_missing_folder_are_one_line_errors(recordings, tmp_path):
+    from trackaccel.errors import InputError, ParameterError
+
+    rec_dir, _ = recordings
+    with pytest.raises(ParameterError, match="unknown preset 'nope'"):
+        _batch(rec_dir, tmp_path / "o", preset="nope")
+    with pytest.raises(InputError, match="recordings folder not found"):
+        _batch(tmp_path / "missing", tmp_path / "o")
+
+
+def test_cli_json(recordings, tmp_path):
+    from trackaccel.cli import main
+    from trackaccel.signal.integrate import resolve_params
+
+    rec_dir, _ = recordings
+    runner = CliRunner()
+    r = runner.invoke(main, ["batch", "--help"])
+    assert r.exit_code == 0 and "Examples" in r.output and "--executor" in r.output
+    out = tmp_path / "out"
+    args = ["batch", str(rec_dir), "--out", str(out), "--executor", "serial", "--windows", "B", "--json"]
+    r = runner.invoke(main, args)
+    assert r.exit_code == 0, r.output
+    j = json.loads(r.stdout)
+    for key in ("processed", "skipped", "failed", "results", "wall_time_s"):
+        assert key in j
+    assert (j["processed"], j["skipped"], j["failed"]) == (2, 0, [])
+    assert j["results"] == str(out) and j["rows"] == 2
+    B._register_extra_methods()
+    assert j["method"] == resolve_params()[0]  # the registry's default, not a hard-coded one
+    # a corrupt file: reported in the JSON, the rest done, exit status 1
+    rec = tmp_path / "rec"
+    shutil.copytree(rec_dir, rec)
+    (rec / "R120.parquet").write_text("garbage")
+    r = runner.invoke(main, ["batch", str(rec), "--out", str(tmp_path / "o2"), "--executor", "serial",
+                             "--windows", "B", "--preset", "thesis", "--json"])
+    assert r.exit_code == 1
+    j = json.loads(r.stdout)
+    assert j["processed"] == 1 and [Path(f["file"]).name for f in j["failed"]] == ["R120.parquet"]
+    # the whole batch cannot start: one line, exit 2
+    r = runner.invoke(main, ["batch", str(tmp_path / "nothing"), "--out", str(tmp_path / "o3")])
+    assert r.exit_code == 2 and "recordings folder not found" in r.stderr
