@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from trackaccel.errors import InputError
 from trackaccel.io import csv as _csv
