@@ -64,8 +64,12 @@ def flat_region(window: tuple[int, int], taper: int) -> tuple[int, int]:
     return (a, b) if b > a else (start, stop)
 
 
-def _prepare(acc, fs, window, taper, pad, detrend, keep_stages=False):
-    """Detrend, window and zero-pad: (detrended, window or None, windowed or None, padded, lead, nfft, section)."""
+def _prepare(acc, fs, window, taper, pad, detrend, keep_stages=True):
+    """Detrend, window and zero-pad: (detrended, window, windowed, padded, lead, nfft, section).
+
+    With ``keep_stages=False`` the n-point window is not built (``window`` is None) and
+    ``windowed`` is a view into ``padded``; other methods may call this (keep the signature).
+    """
     acc = np.asarray(acc, dtype=np.float64)
     if acc.ndim != 1 or acc.size < 2:
         raise ParameterError(f"acceleration must be a 1-D array of >= 2 samples, got shape {acc.shape}")
@@ -90,7 +94,7 @@ def _prepare(acc, fs, window, taper, pad, detrend, keep_stages=False):
         h = _hann_halves(taper)
         padded[lead + start : lead + start + half] *= h[:half]
         padded[lead + stop - (taper - half) : lead + stop] *= h[half:]
-    return a1, None, None, padded, lead, nfft, (start, stop)
+    return a1, None, padded[lead : lead + n], padded, lead, nfft, (start, stop)
 
 
 @lru_cache(maxsize=16)
