@@ -1,0 +1,88 @@
+"""Benchmark: the whole batch over the committed recordings, cold (every run computed) and warm
+(a rerun: nothing recomputed), with wall times. Part of issue 4's "batch + fits under a minute".
+
+Run:  .venv/bin/python benchmarks/bench_batch.py [RECORDINGS_DIR] [--executor local] [--json]
+      .venv/bin/python benchmarks/bench_batch.py --generate 97,115,120   # no committed set yet
+
+``RECORDINGS_DIR`` defaults to ``raw/recordings``. With ``--generate RUNS`` (or when the folder
+holds no recordings) the runs are first synthesised into a temporary folder with
+:func:`trackaccel.synth.recording.write_run` (CTRAN text, as committed) and their days' tones;
+the synthesis is not timed. Results go to a temporary folder, so the repository is not touched.
+
+A speed target, not a test: it prints the numbers and never fails the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _generate(runs: list[int], folder: Path) -> None:
+    from trackaccel.catalog import load_catalog
+    from trackaccel.synth.recording import write_run, write_tone
+
+    cat = load_catalog()
+    for test in sorted({cat.test_for_run(r) for r in runs}):
+        write_tone(cat, test, folder)
+    for r in runs:
+        write_run(cat, r, folder)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("recordings", nargs="?", default="raw/recordings")
+    ap.add_argument("--executor", default="local")
+    ap.add_argument("--preset", default=None, help="default: the registry's default preset")
+    ap.add_argument("--generate", default=None, metavar="RUNS", help="synthesise these runs first (comma list)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+
+    from trackaccel.batch import run_batch
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
+    rec = Path(args.recordings)
+    has_any = rec.is_dir() and any(p.suffix in (".txt", ".parquet", ".mat", ".csv") for p in rec.iterdir())
+    if args.generate or not has_any:
+        runs = [int(x) for x in (args.generate or "97,115,120").split(",")]
+        rec = tmp / "recordings"
+        rec.mkdir()
+        t = time.perf_counter()
+        _generate(runs, rec)
+        print(f"synthesised runs {runs} into {rec} in {time.perf_counter() - t:.1f} s (not timed)", file=sys.stderr)
+    out = tmp / "results"
+    cold = run_batch(rec, out=out, preset=args.preset, executor=args.executor)
+    warm = run_batch(rec, out=out, preset=args.preset, executor=args.executor)
+    table_rows = cold.rows
+    windows = None
+    try:
+        from trackaccel.batch import read_results
+
+        df = read_results(out)
+        windows = df.select("run", "window").unique().height
+        mare = df["rel_error"].abs().mean() if "rel_error" in df.columns and df["rel_error"].null_count() < df.height else None
+    except Exception:  # noqa: BLE001 - a benchmark reports what it can
+        mare = None
+    res = {
+        "benchmark": "batch over the recordings", "recordings": str(rec), "executor": args.executor,
+        "cpus": os.cpu_count(), "method": cold.method, "preset": cold.preset,
+        "runs": cold.runs, "windows": windows, "rows": table_rows, "failed": cold.failed,
+        "cold_wall_time_s": round(cold.wall_time_s, 2), "cold_processed": cold.processed,
+        "warm_wall_time_s": round(warm.wall_time_s, 2), "warm_processed": warm.processed,
+        "mean_abs_rel_error_vs_truth": None if mare is None else round(float(mare), 4),
+        "target": "batch + fits for all four sites under 60 s (fits: benchmarks/bench_fit.py)",
+    }
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        for k, v in res.items():
+            print(f"{k:30s} {v}")
+
+
+if __name__ == "__main__":
+    main()
