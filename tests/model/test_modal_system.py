@@ -70,6 +70,9 @@ def test_vehicle_modes_labelled_first(res) -> None:
     assert first5 == {"body bounce", "body roll", "bogie bounce", "bogie pitch", "bogie roll"}
     # then the wheelsets riding on the track (Appendix 2: "track forced"), then the free track
     assert all(lab.startswith("track forced") for lab in res.labels[5:9])
+    # Appendix 2: mode 6 "track forced, symmetric" (all four wheels in phase), 7-9 "asymmetric"
+    assert res.labels[5] == "track forced, wheelset bounce"
+    assert set(res.labels[6:9]) == {f"track forced, wheelset {k}" for k in ("pitch", "roll", "twist")}
     assert res.labels[9].startswith("track free")
     assert any(lab.startswith("rail pinned-pinned") for lab in res.labels)
     assert any(lab.startswith("sleeper bending") for lab in res.labels)

@@ -569,13 +569,16 @@ def label_modes(
     * a vehicle rigid-body DOF (body, bogie, sideframe) holding the largest share names the
       mode (``body bounce``, ``bogie pitch``, ...);
     * otherwise, when the wheelsets hold at least :data:`FORCED_SHARE` of the energy, it is a
-      ``track forced`` mode (the wheels ride on the vibrating rail), or ``wheelset bending`` when
-      the wheelsets dominate and their axle centres move more than the wheels;
+      ``track forced`` mode (the wheels ride on the vibrating rail) named by the pattern of the
+      four wheels: ``wheelset bounce`` (all in phase; the thesis's "symmetric"), ``pitch``
+      (leading against trailing axle), ``roll`` (rail A against B) or ``twist``; or
+      ``wheelset bending`` when the wheelsets dominate and their axle centres move more than
+      the wheels;
     * a track mode with most energy in rail rotation, alternating in sign from one sleeper to
       the next, is ``rail pinned-pinned`` (equal signs: ``rail bending (anti-pinned)``);
     * a track mode with most energy in the sleepers, and most of theirs in bending, is
       ``sleeper bending``; any other track mode is ``track free``;
-    * track labels end with ``symmetric`` (rails A and B in phase) or ``antisymmetric``;
+    * other track labels end with ``symmetric`` (rails A and B in phase) or ``antisymmetric``;
     * the free sleeper's modes are ``sleeper rigid bounce``/``roll`` (zero frequency) and
       ``sleeper bending, symmetric``/``antisymmetric``.
 
@@ -654,7 +657,8 @@ def label_modes(
                     out.append("wheelset bending")
                     continue
             if rA.size:
-                out.append(f"track forced, {across}")
+                pat = f"wheelset {_wheel_pattern(phi[wheels])}" if wheels else across
+                out.append(f"track forced, {pat}")
             else:
                 out.append(f"wheelset {_wheel_pattern(phi[wheels])}" if wheels else "wheelsets")
             continue
