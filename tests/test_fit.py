@@ -255,3 +255,17 @@ def test_cli_fit_no_match_is_one_line_exit_2(tmp_path):
     assert r.exit_code == 2
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and "no ballast stiffness" in err and "Traceback" not in r.output
+
+
+def test_fit_toml_runs_in_trackaccel_simulate(synthetic_fit, tmp_path):
+    from trackaccel.cli import main
+
+    kb_true, targets, res = synthetic_fit
+    path = F.write_fit_toml(res, tmp_path / "site2.toml")
+    r = CliRunner().invoke(main, ["simulate", "--params", str(path), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["kb_n_per_m"] == pytest.approx(res.kb_n_per_m, rel=1e-12)
+    assert d["defect"] == "site2" and d["vehicle"] == "aqmh4228" and d["speed_kmh"] == 110.0
+    aq = next(t for t in targets if t.vehicle == "aqmh4228")
+    assert d["peak_sleeper_displacement_mm"] == pytest.approx(aq.mm, rel=5e-3)
