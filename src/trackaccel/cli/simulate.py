@@ -28,6 +28,8 @@ def build_params(vehicle: str | None, speed: float | None, kb: float | None, def
     if defect is not None:
         p = p.replace(defect__name=defect)
     if direction is not None:
+        if direction not in ("forward", "reverse"):
+            raise ParameterError(f"--direction: must be 'forward' or 'reverse', got {direction!r}")
         p = p.replace(run__direction=direction)
     return p
 
@@ -42,7 +44,7 @@ def build_params(vehicle: str | None, speed: float | None, kb: float | None, def
 @click.option("--defect", default=None, metavar="NAME|FILE",
               help="none, corrugation, site1, site2, site4, or a CSV file with columns x_m,depth_m "
                    "(metres, negative = dip, x relative to 12.2 bays) [default none].")
-@click.option("--direction", type=click.Choice(["forward", "reverse"]), default=None,
+@click.option("--direction", default=None, metavar="forward|reverse",
               help="Direction of travel over the defect [default forward].")
 @click.option("--params", "params_file", type=click.Path(dir_okay=False), default=None, metavar="FILE",
               help="TOML parameters, full or partial (e.g. written by 'trackaccel fit --out'); flags override it.")
@@ -50,7 +52,7 @@ def build_params(vehicle: str | None, speed: float | None, kb: float | None, def
               help="Write the time histories as Parquet (summary, parameters, provenance in its metadata).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
               help="Write contact force and sleeper displacement against position (PNG/PDF/SVG).")
-@click.option("--method", type=click.Choice(["default", "reference"]), default="default", show_default=True,
+@click.option("--method", default="default", show_default=True, metavar="default|reference",
               help="default: compiled Newmark (fast); reference: scipy RK45 (slow, accurate).")
 @click.option("--dt", type=float, default=None, help="Time step [s] (default 3.1e-5).")
 @json_option
@@ -73,6 +75,10 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
     from trackaccel.fsutil import atomic_path
     from trackaccel.model.simulate import simulate as run
 
+    from trackaccel.errors import ParameterError
+
+    if method not in ("default", "reference"):
+        raise ParameterError(f"--method: must be 'default' or 'reference', got {method!r}")
     params = build_params(vehicle, speed, kb, defect, direction, params_file)
     res = run(params, method=method, dt=dt)
     if out_path:

@@ -188,6 +188,18 @@ def static_body_position(params: ModelParams, defect: Defect) -> np.ndarray:
     return u[nb:nb + 2].copy()
 
 
+def quasi_static_velocity(prob: Problem, u0: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    """Velocity of the quasi-static solution at ``t = 0``: ``V du_static/dx`` [m/s].
+
+    Starting with these velocities (rather than zero) means the deflection bowl already travels
+    with the vehicle, which removes most of the start-up transient of a static start. The
+    derivative is a one-sided difference over ``h`` metres of travel.
+    """
+    dt = h / prob.speed
+    u1, _ = static_equilibrium(prob, dt)
+    return (u1 - u0) / dt
+
+
 def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Static displacement ``u`` [m, rad] and wheel forces [N] with the wheels at time ``t``."""
     x = _wheel_x(prob, t)
@@ -632,17 +644,17 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     dt = prob.t_end / nsteps
     t0 = time.perf_counter()
     u, Fst = static_equilibrium(prob, 0.0)
+    v = quasi_static_velocity(prob, u)
     L, Cb, Kc, cmap, Kcc = prepare_newmark(prob, dt)
     Lf, Lb, inv_d = _split_band(L)
     Csr = sp.csr_matrix(prob.C)
     Csr.eliminate_zeros()
     n = prob.ndof
-    v = np.zeros(n)
     x = _wheel_x(prob, 0.0)
     B = contact_matrix(prob.track, prob.vehicle, x)
     r = _defect_at(prob, x)
     alpha_s = B @ u + r
-    a = (prob.F0 - prob.K @ u - B.T @ Fst) / prob.mdiag
+    a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
     nst_store = nsteps // store_every
     U = np.empty((nst_store + 1, n)); U[0] = u
     Vs = np.empty((nst_store + 1, n)); Vs[0] = v
@@ -731,7 +743,7 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
 
     n = prob.ndof
     u0, _ = static_equilibrium(prob, 0.0)
-    y0 = np.concatenate([u0, np.zeros(n)])
+    y0 = np.concatenate([u0, quasi_static_velocity(prob, u0)])
     K, C, F0, m = prob.K, prob.C, prob.F0, prob.mdiag
     nfev = [0]
 
