@@ -77,6 +77,8 @@ def test_process_json_contract(files):
     assert d["peak_displacement_mm"] == pytest.approx(0.2, rel=0.01)  # the 0.2 mm burst
     assert d["peak_displacement_mm"] == max(d["peak_down_mm"], d["peak_up_mm"])
     assert d["parameters"]["highpass_hz"] == 0 and d["parameters"]["taper"] == 2000
+    inp = d["provenance"]["inputs"][0]
+    assert inp["path"].endswith("run.txt") and len(inp["sha256"]) == 64
 
 
 def test_process_options_and_outputs(files):

@@ -52,6 +52,9 @@ def calibrate(file, gain, accelerometer_factor, tone_peak_v, expected_hz, fs, ou
     if out_path:
         res.save_json(out_path)
     d = res.to_dict()
+    from trackaccel.provenance import provenance
+
+    d["provenance"] = provenance([file], res.parameters, rec.history_dicts())
 
     def text() -> str:
         lines = [

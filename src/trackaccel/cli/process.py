@@ -112,6 +112,9 @@ def process(file, factor, calibration_path, window, highpass_hz, taper, pad, met
     d = res.to_dict()
     d["input"] = file
     d["calibration_file"] = cal_source
+    from trackaccel.provenance import provenance
+
+    d["provenance"] = provenance([file] + ([cal_source] if cal_source else []), res.params, res.record.history_dicts())
 
     def text() -> str:
         p = res.params
