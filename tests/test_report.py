@@ -287,3 +287,39 @@ def test_site1_damping_shows_the_thesis_cells(tmp_path):
         assert f"{cell:.5g}" in html, cell
     assert "thesis convention 24.2 %" in html  # "the average of these decrements is 24 %"
     assert "damping ratio 8.8 % of critical (standard)" in html
+
+
+def test_report_from_a_batch_folder(tmp_path):
+    """A real `trackaccel batch` over a tone and a run; the report shows its rows, factor and traces."""
+    import numpy as np
+
+    from trackaccel import batch as B
+    from trackaccel.io import read, write_parquet
+    from trackaccel.record import ChannelMeta, Record
+
+    rec_dir = tmp_path / "recordings"
+    rec_dir.mkdir()
+    shutil.copy(RECORDS / "R85_tone.txt", rec_dir)
+    z = read(RECORDS / "R97Z.txt")
+    x = np.full(80000, float(np.median(z.samples)))
+    x[38000:38000 + z.n] = z.samples  # the example bogie pass inside window B (38-55 ksamples)
+    x += 2e-4 * np.random.default_rng(3).standard_normal(x.size)
+    write_parquet(Record(x, 32000.0, "V", ChannelMeta(run=97, site=2)), rec_dir / "R97.parquet")
+    out = tmp_path / "results"
+    res = B.run_batch(rec_dir, out=out, executor="serial", preset="thesis", windows=("B", "D"))
+    assert res.processed == 1 and not res.failed
+    table = B.read_results(out)
+    kw = gather_site_inputs(2, catalog=CATALOG, records=rec_dir, batch=out)
+    assert len(kw["runs"]) == table.height >= 2
+    assert {r.window for r in kw["runs"]} == {"B", "D"}
+    cal = [c for c in kw["calibrations"] if c.test == 2]
+    assert len(cal) == 1 and cal[0].origin == "batch (tone record)" and cal[0].samples is not None
+    assert cal[0].factor == pytest.approx(float(table["calibration_factor"][0]), rel=1e-12)
+    # the recomputed trace measures what the batch's table says (same method, preset and factor)
+    b = next(r for r in kw["runs"] if r.window == "B" and r.displacement_mm is not None)
+    assert float(np.max(np.abs(b.displacement_mm))) == pytest.approx(
+        float(table.filter(table["window"] == "B")["window_peak_mm"][0]), rel=0.02)
+    rep = build_site_report(2, out_dir=tmp_path / "out", **kw)
+    html = rep.html.read_text(encoding="utf-8")
+    assert "batch (tone record)" in html and "R97.parquet" in html
+    assert rep.figures >= 1 + 2  # the tone and both windows

@@ -23,6 +23,8 @@ def _per_site(template: str | None, site: int) -> str | None:
               help="Field-test catalog folder.")
 @click.option("--records", default="raw/records", show_default=True, type=click.Path(path_type=str),
               help="Folder of records (tones and runs, named R<run>...); missing = none.")
+@click.option("--batch", "batch", default=None, type=click.Path(file_okay=False, path_type=str),
+              help="A 'trackaccel batch' output folder: its results and day calibrations are shown.")
 @click.option("--results-table", default=None, type=click.Path(path_type=str),
               help="Batch results table (Parquet/CSV or folder) for the site statistics instead of the thesis's table.")
 @click.option("--fit", "fit", default=None, type=click.Path(dir_okay=False, path_type=str),
@@ -31,7 +33,7 @@ def _per_site(template: str | None, site: int) -> str | None:
               help="Settlement study: 'trackaccel settlement --json' output; '{site}' is replaced by the site.")
 @click.option("--no-stats", is_flag=True, help="Leave out the site statistics.")
 @json_option
-def report(sites: tuple[int, ...], all_sites: bool, out_dir: str, catalog: str, records: str,
+def report(sites: tuple[int, ...], all_sites: bool, out_dir: str, catalog: str, records: str, batch: str | None,
            results_table: str | None, fit: str | None, settlement: str | None, no_stats: bool, as_json: bool) -> None:
     """Write the calibration report of a site: one self-contained HTML page and the same as a PDF.
 
@@ -48,6 +50,7 @@ def report(sites: tuple[int, ...], all_sites: bool, out_dir: str, catalog: str, 
     Examples:
       trackaccel report --site 2                        # reports/site-2/index.html + report.pdf
       trackaccel report --all --out reports/            # every site, and reports/index.html
+      trackaccel report --site 2 --batch results/       # runs and day factors from 'trackaccel batch'
       trackaccel report --site 1 --fit reports/fit/site-1.toml --settlement reports/settlement-1.json
       trackaccel report --all --fit 'reports/fit/site-{site}.toml' --json
 
@@ -66,11 +69,11 @@ def report(sites: tuple[int, ...], all_sites: bool, out_dir: str, catalog: str, 
     reports, problems = [], []
     for s in progress(chosen, desc="site reports", total=len(chosen)):
         try:
-            kw = gather_site_inputs(s, catalog=catalog, records=records, results_table=results_table,
+            kw = gather_site_inputs(s, catalog=catalog, records=records, results_table=results_table, batch=batch,
                                     fit=_per_site(fit, s), settlement=_per_site(settlement, s),
                                     with_stats=not no_stats)
-            reports.append(build_site_report(s, out_dir=out_dir, params={"catalog": catalog, "records": records},
-                                             **kw))
+            reports.append(build_site_report(s, out_dir=out_dir, params={"catalog": catalog, "records": records,
+                                                                         "batch": batch}, **kw))
         except TrackaccelError as err:
             problems.append(f"site {s}: {err}")
             if len(chosen) == 1:

@@ -85,7 +85,7 @@ def _tone_calibration(rec: Any, path: Path, catalog: Any) -> ToneCalibration:
         positive_peak_v=float(res.positive_peak_v), negative_peak_v=float(res.negative_peak_v),
         accelerometer_factor=acc_f, gain=1000.0, quality=quality, reasons=tuple(res.reasons),
         tone_frequency_hz=float(res.tone_frequency_hz), samples=np.asarray(rec.samples), fs=rec.fs, t0=rec.t0,
-        source=str(path), origin="tone record", params=dict(res.parameters),
+        source=display_path(path), origin="tone record", params=dict(res.parameters),
     )
 
 
@@ -148,7 +148,7 @@ def _run_results(rec: Any, path: Path, catalog: Any, factor: float, factor_src: 
             calibration_factor=factor, method=f"{res.method} ({res.preset or 'custom'})",
             params={"method": res.method, "preset": res.preset, "factor_from": factor_src,
                     **{k: v for k, v in res.params.items() if isinstance(v, (int, float, str, bool))}},
-            time_s=t[::step], displacement_mm=d[::step], source=str(path),
+            time_s=t[::step], displacement_mm=d[::step], source=display_path(path),
             synthetic=bool(extra.get("synthetic", False)),
             truth_peak_mm=_float_or_none(extra.get("truth_peak_down_mm")) if letter_ == letter else None,
         ))
@@ -161,6 +161,110 @@ def _float_or_none(v: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return f if np.isfinite(f) else None
+
+
+def batch_calibrations(batch: str | os.PathLike[str], catalog: Any, site: int) -> list[ToneCalibration]:
+    """The day calibrations the batch wrote (``<batch>/calibrations/test=N.json``) for ``site``'s test days.
+
+    The tone itself is read back from the file the batch calibrated (to draw its peaks) when it
+    still exists.
+    """
+    from trackaccel.io import read
+    from trackaccel.report.sections import tests_for_site
+
+    out = []
+    for t in tests_for_site(catalog, site):
+        p = Path(batch) / "calibrations" / f"test={t}.json"
+        if not p.is_file():
+            continue
+        try:
+            d = json.loads(p.read_text(encoding="utf-8"))
+            r = d["result"]
+            day = catalog.test_days.filter(pl.col("test") == t).row(0, named=True)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(p, f"not a batch calibration file: {exc}") from None
+        samples = fs = None
+        t0 = 0.0
+        channel = None
+        src = str(d.get("source") or p)
+        if Path(src).is_file():
+            try:
+                rec = read(src)
+                samples, fs, t0, channel = np.asarray(rec.samples), rec.fs, rec.t0, rec.meta.channel
+            except TrackaccelError as err:
+                log.warning("report: cannot draw the tone %s: %s", src, err)
+        params = dict(r.get("parameters") or {})
+        out.append(ToneCalibration(
+            test=t, run=int(day["calibration_run"]), date=str(day["date"]), channel=channel,
+            factor=float(d["factor"]), positive_peak_v=float(r["positive_peak_v"]),
+            negative_peak_v=float(r["negative_peak_v"]),
+            accelerometer_factor=float(params.get("accelerometer_factor", _accelerometer_factor(catalog, t))),
+            gain=float(params.get("gain", 1000.0)),
+            quality={"good": "ok", "poor": "warning"}.get(str(d.get("quality")), str(d.get("quality"))),
+            reasons=tuple(r.get("reasons") or ()), tone_frequency_hz=_float_or_none(r.get("tone_frequency_hz")),
+            samples=samples, fs=fs, t0=t0, source=display_path(src), origin="batch (tone record)",
+            params={**params, "calibration_file": display_path(p)},
+        ))
+    return out
+
+
+def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int, *, max_traces: int = 24) -> list[RunResult]:
+    """The batch results table's rows of ``site`` (one per vehicle of a window) as RunResults.
+
+    The first vehicle row of each window (up to ``max_traces`` windows) gets the window's
+    displacement trace, recomputed from the recording with the batch's own method, preset,
+    parameters and factor, so the plot shows what the table measured.
+    """
+    from trackaccel.batch import read_results
+
+    df = read_results(batch).filter(pl.col("site") == site)
+    out: list[RunResult] = []
+    traced: set[tuple[int, str]] = set()
+    for r in df.iter_rows(named=True):
+        info = catalog.run(int(r["run"]))
+        params = {}
+        try:
+            params = json.loads(r.get("params_json") or "{}")
+        except ValueError:
+            pass
+        t = d = None
+        key = (int(r["run"]), str(r["window"]))
+        if key not in traced and len(traced) < max_traces and r.get("input_file") and Path(r["input_file"]).is_file():
+            traced.add(key)
+            t, d = _batch_trace(r, params)
+        lo, hi = r.get("peak_low_mm"), r.get("peak_high_mm")
+        out.append(RunResult(
+            run=int(r["run"]), window=str(r["window"]), vehicles=str(r.get("vehicle") or r.get("vehicles") or ""),
+            speed_kmh=r.get("speed_kmh"), channel=16, position=str(info.get("channel16_position") or ""),
+            peak_down_mm=float(r["peak_down_mm"]), peak_up_mm=float(r["peak_up_mm"]),
+            peak_displacement_mm=float(r["peak_displacement_mm"]), calibration_factor=r.get("calibration_factor"),
+            method=f"{r.get('method')} ({r.get('preset') or 'custom'})",
+            params={"method": r.get("method"), "preset": r.get("preset"), **params},
+            time_s=t, displacement_mm=d,
+            ci95_mm=(float(lo), float(hi)) if lo is not None and hi is not None else None,
+            source=display_path(str(r.get("input_file") or batch)),
+            synthetic=r.get("true_peak_mm") is not None, truth_peak_mm=_float_or_none(r.get("true_peak_mm")),
+        ))
+    return out
+
+
+def _batch_trace(r: dict[str, Any], params: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    from trackaccel.io import read
+    from trackaccel.signal.integrate import displacement
+
+    try:
+        rec = read(r["input_file"])
+        win = (int(r["start_sample"]), int(min(int(r["end_sample"]), rec.n)))
+        kw = {k: v for k, v in params.items() if k not in ("method", "preset", "window", "polarity", "nfft")}
+        res = displacement(rec, r.get("method"), preset=r.get("preset"), factor=r.get("calibration_factor"),
+                           window=win, **kw)
+    except (TrackaccelError, TypeError, ValueError, KeyError) as err:
+        log.info("report: no trace for R%s%s: %s", r.get("run"), r.get("window"), err)
+        return None, None
+    d = np.asarray(res.record.samples)[win[0]:win[1]] * 1000.0
+    t = res.record.time[win[0]:win[1]]
+    step = max(1, d.size // 4000)
+    return t[::step], d[::step]
 
 
 #: Vibrating mass of the equivalent damper [kg]: 31 kg of rail and 143 kg of half sleeper (thesis 4.11.5).
@@ -224,6 +328,7 @@ def gather_site_inputs(
     fit: str | os.PathLike[str] | None = None,
     settlement: str | os.PathLike[str] | None = None,
     with_stats: bool = True,
+    batch: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """The inputs of :func:`~trackaccel.report.build.build_site_report` for ``site``, from files.
 
@@ -242,6 +347,11 @@ def gather_site_inputs(
         ``trackaccel settlement --json`` output.
     with_stats : bool
         Compute the site statistics from the measured table (and ``results_table``).
+    batch : path, optional
+        A ``trackaccel batch`` output folder: its results table gives the processed runs (and the
+        site statistics, unless ``results_table`` is given) and its ``calibrations/`` the day
+        factors; the run records in ``records`` are then not processed again (tones still are, for
+        days the batch did not calibrate).
 
     Returns
     -------
@@ -268,11 +378,28 @@ def gather_site_inputs(
         except TrackaccelError as err:
             log.warning("report: skipping %s: %s", p, err)
             skipped.append(f"{p}: {err}")
+    if batch is not None:
+        if not Path(batch).is_dir():
+            raise InputError(batch, "batch results folder not found")
+        from_batch = batch_calibrations(batch, cat, site)
+        done = {c.test for c in from_batch}
+        tones = from_batch + [c for c in tones if c.test not in done]
+        if results_table is None:
+            results_table = batch
     covered = {c.test for c in tones}
     calibrations = tones + [c for c in thesis_calibrations(site, cat) if c.test not in covered]
-    runs: list[RunResult] = []
+    runs: list[RunResult] = batch_runs(batch, cat, site) if batch is not None else []
     damping = thesis_damping(cat, site)
     for rec, p in run_recs:
+        if batch is not None:  # the batch processed the runs; only look for free vibration
+            try:
+                k = site_kb(cat, site)
+                res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
+                damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=display_path(p),
+                                               samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
+            except TrackaccelError as err:
+                log.info("report: no damping estimate from %s: %s", p, err)
+            continue
         try:
             test = int(cat.run(int(rec.meta.run if rec.meta.run is not None else _run_of(p)))["test"])
             factor, fsrc = _factor_for(test, calibrations)
@@ -286,7 +413,7 @@ def gather_site_inputs(
         try:
             k = site_kb(cat, site)
             res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
-            damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=str(p),
+            damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=display_path(p),
                                            samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
         except TrackaccelError as err:
             log.info("report: no damping estimate from %s: %s", p, err)
