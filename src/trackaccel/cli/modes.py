@@ -115,6 +115,7 @@ def modes(
         raise ParameterError(f"--n-modes must be at least 1, got {n_modes}")
     if component == "sleeper" and (n_sleepers is not None or sweep):
         raise click.UsageError("--sleepers and --sweep apply to --component system only")
+    counts = _parse_sweep(sweep) if sweep else None
     params = default_params(vehicle)
     if params_file:
         params = load_params(params_file, base=params)
@@ -125,8 +126,7 @@ def modes(
             raise ParameterError(f"--kb: {err}") from None
     res = compute_modes(params, component=component, n_sleepers=n_sleepers, n_modes=n_modes)
     sw = None
-    if sweep:
-        counts = _parse_sweep(sweep)
+    if counts is not None:
         sw = frequency_vs_sleepers(params, counts, n_modes=n_modes or 11, show_progress=True)
     out = res.to_dict()
     out["vehicle"] = params.vehicle.name
