@@ -316,3 +316,40 @@ def test_cli_json(recordings, tmp_path):
     # the whole batch cannot start: one line, exit 2
     r = runner.invoke(main, ["batch", str(tmp_path / "nothing"), "--out", str(tmp_path / "o3")])
     assert r.exit_code == 2 and "recordings folder not found" in r.stderr
+
+
+def test_bogie_times_agree_with_the_synthetic_placement():
+    """The expected bogie passing times (model-fit guesses, pair split) against synth's own plan,
+    an independent placement of every bogie of the run from the same listing windows."""
+    from trackaccel.synth.recording import plan_run
+
+    cat = load_catalog()
+    for run in (96, 115):
+        plan = plan_run(cat, run)
+        placed = {(b.owner, b.which): b.t_centre_s for b in plan.bogies}
+        owners = B._consist_info(cat, cat.test_for_run(run))
+        for w in cat.windows_for_run(run).to_dicts():
+            vs = w["vehicles"].split("|")
+            if w["kind"] not in ("lead", "trail", "pair"):
+                continue
+            which = ["trail", "lead"] if w["kind"] == "pair" else [w["kind"]]
+            got = B.bogie_times(w, vs, owners, plan.speed_kmh)
+            for o, role, t in zip(vs, which, got, strict=True):
+                if "(" in o:  # AQYY 18's articulated bogies are placed by their own windows
+                    continue
+                # 1 sample at 32 kHz: both compute centre -/+ half the bogie centres over the speed
+                assert w["start_s"] + t == pytest.approx(placed[(o, role)], abs=1 / FS), (run, w["letter"], o)
+
+
+def test_results_folder_mirrors_the_recordings(recordings, tmp_path):
+    rec_dir, _ = recordings
+    rec = tmp_path / "rec"
+    shutil.copytree(rec_dir, rec)
+    out = tmp_path / "out"
+    assert _batch(rec, out).processed == 2
+    (rec / "R120.parquet").unlink()
+    res = _batch(rec, out)
+    assert (res.processed, res.skipped, res.failed) == (0, 1, [])
+    assert [p.relative_to(out).as_posix() for p in out.rglob("*.parquet")] == ["site=2/run=96/part.parquet"]
+    assert set(pl.read_csv(out / B.CSV_NAME)["run"]) == {96}
+    assert set(json.loads((out / B.MANIFEST).read_text())["partitions"]) == {"site=2/run=96"}

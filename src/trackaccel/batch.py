@@ -30,8 +30,9 @@ One row per vehicle of a window
 A listing window runs from mid vehicle to mid vehicle, so a ``pair`` window holds the trailing
 bogie of one vehicle and the leading bogie of the next, as the thesis's result tables do
 (R76V: 4247, 4228). The window is integrated as one section, and each vehicle's peak is measured
-in its part of the section, split at the estimated coupling: the window start plus the fraction
-``L_A / (L_A + L_B)`` of the window (nominal lengths over couplers: :data:`NOMINAL_LENGTH_M`).
+in its part of the section, split midway between the two bogies' expected passing times (the
+window boundaries are vehicle centres; each bogie passes half the bogie centres of Table 4.8
+from its vehicle's centre: :func:`bogie_times`).
 The window's own peak is kept in ``window_peak_mm``.
 
 References
@@ -72,9 +73,6 @@ PARTITION_FILE = "part.parquet"
 CALIBRATION_DIR = "calibrations"
 #: Suffixes of recordings (as :mod:`trackaccel.io` reads them).
 RECORD_SUFFIXES = (".txt", ".dat", ".asc", ".csv", ".tsv", ".mat", ".parquet", ".pq")
-#: Nominal vehicle lengths over couplers [m] (not in the thesis; as trackaccel.accuracy): used only
-#: to place the split between the two vehicles of a pair window.
-NOMINAL_LENGTH_M = {"loco": 18.9, "wagon": 17.5}
 #: Default accelerometer factor (Table 4.2, every day) when the catalog has none for the day.
 ACCELEROMETER_FACTOR = 0.9987
 
@@ -398,24 +396,55 @@ def _owner_id(owner: str) -> str:
 
 
 def _segments(win: dict[str, Any], owners: list[str], info: dict[str, dict[str, Any]],
-              start: int, stop: int) -> list[tuple[str, str, int, int]]:
-    """(owner, bogie role, segment start, segment stop) of each vehicle of a window [samples]."""
+              start: int, stop: int, fs: float, speed_kmh: float) -> list[tuple[str, str, int, int]]:
+    """(owner, bogie role, segment start, segment stop) of each vehicle of a window [samples].
+
+    A pair window is split midway between its two bogies' expected passing times
+    (:func:`bogie_times`).
+    """
     kind = str(win["kind"])
     if len(owners) == 1:
-        role = {"lead": "lead", "trail": "trail"}.get(kind, kind.replace("bogie", "").strip() or kind)
+        role = kind
         m = re.search(r"\((\d+)\)$", owners[0])
         if m:
             role = f"articulated {m.group(1)}"
         return [(owners[0], role, start, stop)]
     if len(owners) != 2:
         raise ParameterError(f"window {win['letter']}: cannot split a window of {len(owners)} vehicles")
-    la = NOMINAL_LENGTH_M[info[_owner_id(owners[0])]["kind"]]
-    lb = NOMINAL_LENGTH_M[info[_owner_id(owners[1])]["kind"]]
-    cut = start + int(round((stop - start) * la / (la + lb)))
+    ta, tb = bogie_times(win, owners, info, speed_kmh)
+    cut = start + int(round(0.5 * (ta + tb) * fs))
+    cut = min(max(cut, start + 1), stop - 1)
     return [(owners[0], "trail", start, cut), (owners[1], "lead", cut, stop)]
 
 
-def _window_context(task: RunTask, owners: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
+def bogie_times(win: dict[str, Any], owners: list[str], info: dict[str, dict[str, Any]],
+                speed_kmh: float) -> tuple[float, ...]:
+    """Expected passing time of each bogie of a window, from the window start [s].
+
+    The listing's window boundaries are vehicle centres (as :mod:`trackaccel.synth.recording`
+    places the bogies): a vehicle's bogies pass half the bogie centres (Table 4.8) before and after
+    its centre. A lead window ends at the first vehicle's centre, a trail window starts at the last
+    one's; an articulated bogie sits at its window's middle.
+    """
+    from trackaccel.synth.recording import BOGIE_CENTRES_M
+
+    v = float(speed_kmh) / 3.6
+    dur = float(win["end_s"]) - float(win["start_s"])
+    kind = str(win["kind"])
+
+    def half(o: str) -> float:
+        return BOGIE_CENTRES_M[info[_owner_id(o)]["kind"]] / 2 / v
+
+    if len(owners) == 2:
+        return (half(owners[0]), dur - half(owners[1]))
+    if kind == "lead":
+        return (max(0.0, dur - half(owners[0])),)
+    if kind == "trail":
+        return (min(dur, half(owners[0])),)
+    return (dur / 2,)
+
+
+def _window_context(task: RunTask, win: dict[str, Any], owners: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
     """Per-window parameters a model-based method needs (only those it takes)."""
     out: dict[str, Any] = {}
     if "bogies" in defaults:
@@ -426,6 +455,8 @@ def _window_context(task: RunTask, owners: list[str], defaults: dict[str, Any]) 
             v = task.owners[_owner_id(o)]
             specs.append(BogieSpec(v["preset"], v["axle_load_t"], o))
         out["bogies"] = tuple(specs)
+    if "t_guess_s" in defaults:
+        out["t_guess_s"] = bogie_times(win, owners, task.owners, task.speed_kmh)
     if "speed_kmh" in defaults:
         out["speed_kmh"] = float(task.speed_kmh)
     if "site" in defaults:
@@ -486,7 +517,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
         s = int(round(float(win["start_s"]) * rec.fs))
         e = int(round(float(win["end_s"]) * rec.fs))
         owners = str(win["vehicles"]).split("|")
-        ctx = _window_context(task, owners, defaults)
+        ctx = _window_context(task, win, owners, defaults)
         try:
             res = displacement(rec, task.method, factor=factor, window=(s, e), polarity=task.polarity,
                                **task.params, **ctx)
@@ -496,7 +527,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
         a, b = res.peak_region
         a, b = max(a, s), min(b, e)
         wpk = excursions(d, a, b)
-        segs = _segments(win, owners, task.owners, s, e)
+        segs = _segments(win, owners, task.owners, s, e, rec.fs, task.speed_kmh)
         seg_rows = []
         for owner, role, s0, s1 in segs:
             lo, hi = max(a, s0), min(b, s1)
@@ -883,6 +914,16 @@ def run_batch(
     else:
         spec = executor if isinstance(executor, str) else getattr(executor, "spec", str(executor))
 
+    # the results folder mirrors the recordings folder: drop partitions of runs it no longer holds
+    for part in sorted(out.glob(f"site=*/run=*/{PARTITION_FILE}")):
+        try:
+            prun = int(part.parent.name.split("=", 1)[1])
+        except ValueError:
+            continue
+        if prun not in inv.runs:
+            log.warning("%s: removed (run %d has no recording in %s)", part, prun, recordings_dir)
+            part.unlink()
+
     # 4. manifest and flat copy (rewritten only when they change, so a rerun touches nothing)
     entries = sorted(cached + [{"run": d["run"], "file": d["file"], "partition": d["partition"], "key": d["key"]}
                                for d in done], key=lambda d: d["run"])
@@ -937,6 +978,8 @@ def _write_csv(out: Path, parts: list[str], changed: bool) -> tuple[int, Path | 
 
     path = out / CSV_NAME
     if not parts:
+        if path.is_file():
+            path.unlink()
         return 0, None
     df = read_results(parts)
     text = df.write_csv()
@@ -976,6 +1019,6 @@ def read_results(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str
 
 __all__ = [
     "COLUMNS", "SCHEMA_VERSION", "BatchResult", "DayCalibration", "Inventory", "RunTask",
-    "calibrate_day", "calibration_params", "discover", "error_quantiles", "partition_key",
+    "bogie_times", "calibrate_day", "calibration_params", "discover", "error_quantiles", "partition_key",
     "process_run", "read_results", "resolve_method", "run_batch", "window_figure",
 ]
