@@ -269,3 +269,15 @@ def test_fit_toml_runs_in_trackaccel_simulate(synthetic_fit, tmp_path):
     assert d["defect"] == "site2" and d["vehicle"] == "aqmh4228" and d["speed_kmh"] == 110.0
     aq = next(t for t in targets if t.vehicle == "aqmh4228")
     assert d["peak_sleeper_displacement_mm"] == pytest.approx(aq.mm, rel=5e-3)
+
+
+def test_fit_and_write(tmp_path):
+    import tomllib
+
+    res, files = F.fit_and_write(2, tmp_path, vehicles=("aqmh4228",), source="table4.3", base_params=short_base(),
+                                 executor="serial", n_grid=3)
+    assert [p.name for p in files] == ["site2.toml", "site2.json"]
+    doc = tomllib.loads(files[0].read_text())
+    assert doc["track"]["kb"] == pytest.approx(res.kb_n_per_m) and doc["defect"]["name"] == "site2"
+    d = json.loads(files[1].read_text())
+    assert d["target_mm"] == {"aqmh4228": 2.8} and d["kb_ci95_n_per_m"] is None  # Table 4.3: no interval

@@ -310,3 +310,21 @@ def test_cli_settlement_json_and_figures(small_traffic, tmp_path):
     r = CliRunner().invoke(main, ["settlement", "--site", "2", "--params", str(params), "--traffic", str(small_traffic),
                                   "--executor", "serial"])
     assert r.exit_code == 2 and "fitted for site 1" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_settlement_and_write_files(small_traffic, tmp_path):
+    import csv
+    import json
+
+    from trackaccel.model.params import save_params
+
+    params = save_params(short_base(), tmp_path / "p.toml")
+    res, files = S.settlement_and_write(1, tmp_path / "out", params_file=params, traffic_file=small_traffic,
+                                        executor="serial", figures=False)
+    names = sorted(p.name for p in files)
+    assert names == ["site1-settlement.csv", "site1-settlement.json"]
+    rows = list(csv.DictReader((tmp_path / "out" / "site1-settlement.csv").open()))
+    assert len(rows) == 13
+    assert float(rows[6]["energy_j"]) == pytest.approx(res.energy_j_per_sleeper[6], rel=1e-5)
+    d = json.loads((tmp_path / "out" / "site1-settlement.json").read_text())
+    assert d["model_runs"] == 8 and [p["path"] for p in d["provenance"]["inputs"]] == [str(params), str(small_traffic)]

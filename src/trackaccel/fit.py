@@ -850,3 +850,33 @@ def _drop_none(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_drop_none(v) for v in obj if v is not None]
     return obj
+
+
+def fit_and_write(site: int, out_dir: Any, **fit_kw: Any) -> tuple[FitResult, list[Any]]:
+    """Fit a site and write ``siteN.toml`` (the fitted parameters) and ``siteN.json`` (the result).
+
+    For pipeline stages and reports: both files are written atomically under ``out_dir``.
+
+    Parameters
+    ----------
+    site : int
+    out_dir : path
+    **fit_kw
+        Passed to :func:`fit_site` (``source``, ``vehicles``, ``kb_range``, ``xtol``, ``executor`` ...).
+
+    Returns
+    -------
+    result : FitResult
+    files : list of Path
+        ``[toml, json]``.
+    """
+    from pathlib import Path
+
+    from trackaccel.cli._common import dumps
+    from trackaccel.fsutil import atomic_write_text
+
+    out = Path(out_dir)
+    res = fit_site(site, **fit_kw)
+    toml_path = write_fit_toml(res, out / f"site{site}.toml")
+    json_path = atomic_write_text(out / f"site{site}.json", dumps(res.to_dict()) + "\n")
+    return res, [toml_path, json_path]

@@ -816,3 +816,70 @@ def load_site_params(
     if "name" not in (raw.get("defect") or {}):
         params = params.replace(defect__name=SITE_DEFECTS[site])
     return params, [str(params_file)]
+
+
+def settlement_and_write(
+    site: int,
+    out_dir: str | os.PathLike[str],
+    *,
+    params_file: str | os.PathLike[str] | None = None,
+    traffic_file: str | os.PathLike[str] | None = None,
+    survey_file: str | os.PathLike[str] | None = None,
+    rate_mm_per_mj: float = RATE_MM_PER_MJ,
+    period_days: float = PERIOD_DAYS,
+    executor: Any = None,
+    figures: bool = True,
+) -> tuple[SettlementResult, list[Path]]:
+    """Run :func:`settlement_study` for a site and write its results under ``out_dir``.
+
+    Writes (atomically) ``siteN-settlement.json`` (the ``--json`` object), ``siteN-settlement.csv``
+    (one row per sleeper: offset, position, complete, energy over the defect and perfect rail [J],
+    settlement and differential settlement [mm]) and, with ``figures``, the five PNG figures.
+
+    Parameters
+    ----------
+    site : int
+    out_dir : path
+    params_file, traffic_file, survey_file : path, optional
+        As ``trackaccel settlement --params/--traffic/--survey`` (default traffic: Table 6.1 from
+        the catalog; no params file: the site is fitted first).
+    rate_mm_per_mj, period_days, executor
+        As :func:`settlement_study`.
+    figures : bool
+
+    Returns
+    -------
+    result : SettlementResult
+    files : list of Path
+    """
+    from trackaccel.cli._common import dumps
+    from trackaccel.fsutil import atomic_write_text
+
+    out = Path(out_dir)
+    params, inputs = load_site_params(site, params_file, executor=executor)
+    if traffic_file is None:
+        from trackaccel.catalog import resolve_catalog_path
+
+        traffic_file = resolve_catalog_path() / "traffic_spectrum.csv"
+    cells = read_traffic(traffic_file)
+    inputs.append(str(traffic_file))
+    survey = None
+    if survey_file is not None:
+        survey = read_survey(survey_file)
+        inputs.append(str(survey_file))
+    res = settlement_study(params, cells, site=site, rate_mm_per_mj=rate_mm_per_mj, survey=survey,
+                           period_days=period_days, executor=executor, inputs=inputs)
+    files = [atomic_write_text(out / f"site{site}-settlement.json", dumps(res.to_dict()) + "\n")]
+    lines = ["sleeper,offset,position_m,complete,energy_j,energy_perfect_j,settlement_mm,differential_settlement_mm"]
+    for i, off in enumerate(res.sleeper_offsets):
+        lines.append(
+            f"{i},{off},{res.sleeper_positions_m[i]:.4f},{str(res.complete[i]).lower()},{res.energy_j_per_sleeper[i]:.6g},"
+            f"{res.energy_perfect_j_per_sleeper[i]:.6g},{res.settlement_mm_per_sleeper[i]:.6g},"
+            f"{res.differential_settlement_mm_per_sleeper[i]:.6g}"
+        )
+    files.append(atomic_write_text(out / f"site{site}-settlement.csv", "\n".join(lines) + "\n"))
+    if figures:
+        from trackaccel.plots.settlement import save_figures
+
+        files.extend(save_figures(res, out))
+    return res, files
