@@ -35,8 +35,10 @@ log = logging.getLogger("trackaccel")
 #: Components ``modes`` can analyse.
 COMPONENTS = ("system", "sleeper")
 
-#: Relative size (to the first elastic eigenvalue) below which an eigenvalue is a rigid-body mode.
-RIGID_TOL = 1e-9
+#: Size relative to the largest eigenvalue below which an eigenvalue is a rigid-body mode (0 Hz).
+#: Round-off in eigh is ~ n eps of the largest; 1e-10 of it is ~0.04 Hz for the system model,
+#: far below its lowest mode (body roll, 1.4 Hz).
+RIGID_TOL = 1e-10
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1000,9 +1002,6 @@ def frequency_vs_sleepers(
 # ---------------------------------------------------------------------------------------------
 # frequency response and mode superposition
 # ---------------------------------------------------------------------------------------------
-
-DofSpec = int | str | tuple
-
 
 def _dof_vector(spec: Any, labels: Sequence[str], n: int, rail_point: Any, what: str) -> np.ndarray:
     """Turn a DOF spec into an input/output vector ``b`` (force ``b F``, output ``b @ u``)."""
