@@ -283,6 +283,7 @@ class DaskExecutor(Executor):
     def _map(self, fn, items, desc, return_exceptions):
         from distributed import as_completed
 
+        fn = _portable(fn)
         # pure=False: every call runs (no deduplication of equal arguments across calls).
         futures = self._client.map(fn, items, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
@@ -322,6 +323,54 @@ class DaskExecutor(Executor):
             client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _call_pickled(payload: bytes, item: Any) -> Any:
+    """Run a function sent by value (see :func:`_portable`) on one item."""
+    import pickle
+
+    return pickle.loads(payload)(item)
+
+
+def _portable(fn: Any) -> Any:
+    """``fn``, or a wrapper that carries it by value when a worker could not import its module.
+
+    Dask pickles a module-level function by reference (module and name). A worker process that
+    cannot import that module (``__main__`` of a script, a test file loaded by path) fails to
+    deserialise the task and loses its connection, and the run hangs. Such a function is pickled
+    by value with cloudpickle instead and called through :func:`_call_pickled`, which every
+    worker can import.
+    """
+    import functools
+    import importlib.machinery
+    import inspect
+
+    inner = fn
+    while isinstance(inner, functools.partial):
+        inner = inner.func
+    mod = inspect.getmodule(inner)
+    name = getattr(mod, "__name__", None)
+    if mod is None or name is None:
+        return fn
+    top = name.partition(".")[0]
+    if name != "__main__" and (
+        top in sys.builtin_module_names
+        or top in sys.stdlib_module_names
+        or importlib.machinery.PathFinder.find_spec(top, sys.path) is not None
+    ):
+        return fn
+    import cloudpickle
+
+    registered = name in cloudpickle.list_registry_pickle_by_value()
+    try:
+        if not registered and name != "__main__":
+            cloudpickle.register_pickle_by_value(mod)
+        payload = cloudpickle.dumps(fn)
+    finally:
+        if not registered and name != "__main__":
+            cloudpickle.unregister_pickle_by_value(mod)
+    log.debug("dask: sending %r by value (module %s is not importable by workers)", fn, name)
+    return functools.partial(_call_pickled, payload)
 
 
 def get_executor(spec: str | Executor | None = None, *, workers: int | None = None, processes: bool = True) -> Executor:

@@ -1,0 +1,67 @@
+"""``trackaccel run PIPELINE``: run a pipeline file, redoing only the stages whose inputs changed."""
+
+from __future__ import annotations
+
+import click
+
+from trackaccel.cli._common import emit, json_option
+
+
+def _text(result) -> str:
+    d = result.to_dict()
+    lines = [f"pipeline {d['name']} ({d['pipeline']})" + ("  [dry run]" if result.dry_run else "")]
+    if not result.stages:
+        lines.append("  (no stages)")
+    w = max([len(s.id) for s in result.stages] + [5])
+    for s in result.stages:
+        secs = f"{s.seconds:7.2f} s" if s.status == "ran" or s.status == "failed" else " " * 9
+        why = f"  {s.reason}" if s.reason else ""
+        lines.append(f"  {s.id:<{w}}  {s.status:<9} {secs}{why}")
+        for f in s.failures:
+            lines.append(f"  {'':<{w}}    failed item {f['item']}: {f['reason']}")
+    counts = ", ".join(f"{n} {k}" for k, n in d["counts"].items() if n)
+    lines.append(f"{counts or 'nothing to do'}; executor {d['executor'].get('spec')}; {d['wall_time_s']:.2f} s")
+    if not result.dry_run:
+        lines.append(f"outputs in {d['output_dir']} (run record: pipeline.json)")
+    return "\n".join(lines)
+
+
+@click.command("run")
+@click.argument("pipeline", type=click.Path(dir_okay=False, path_type=str))
+@click.option(
+    "--executor",
+    "executor",
+    metavar="SPEC",
+    default=None,
+    help="Where independent work runs: local (process pool, the default), serial, dask-local "
+    "(a Dask LocalCluster started for the run) or dask://HOST:PORT (an existing Dask scheduler). "
+    "Default: the pipeline's [pipeline] executor, else local.",
+)
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Workers for local / dask-local (default: CPU count).")
+@click.option("--force", is_flag=True, help="Run every stage, ignoring the cache.")
+@click.option("--dry-run", is_flag=True, help="Validate the pipeline and show what would run; write nothing.")
+@json_option
+def run(pipeline: str, executor: str | None, workers: int | None, force: bool, dry_run: bool, as_json: bool) -> None:
+    """Run the stages of a PIPELINE file (TOML) in order.
+
+    The whole file is checked first (unknown stage or key, wrong type, missing input files: one
+    error line, nothing runs). Each stage's outputs are cached under OUTPUT/.cache by the SHA-256
+    of its input files and its parameters, so a rerun redoes only the stages whose inputs or
+    parameters changed, and what depends on them. Exit status 1 if a stage failed.
+
+    \b
+    Examples:
+      trackaccel run pipelines/thesis.toml              # raw/ -> reports/ (what `make run` does)
+      trackaccel run pipelines/thesis.toml --dry-run    # what would run, and why
+      trackaccel run pipelines/quick.toml --force --json
+      trackaccel run pipelines/thesis.toml --executor dask-local --workers 2
+      trackaccel run pipelines/thesis.toml --executor dask://10.0.0.5:8786
+
+    The pipeline format, every stage and its keys: docs/pipelines.md.
+    """
+    from trackaccel.pipeline.runner import run_pipeline
+
+    result = run_pipeline(pipeline, executor=executor, workers=workers, force=force, dry_run=dry_run)
+    emit(result.to_dict(), as_json, lambda: _text(result))
+    if not result.ok:
+        click.get_current_context().exit(1)

@@ -1,0 +1,262 @@
+"""Read and validate a pipeline file (``pipelines/*.toml``) in full before anything runs.
+
+The format (see ``docs/pipelines.md``)::
+
+    [pipeline]
+    name = "thesis"                 # optional, default: the file name
+    description = "..."             # optional
+    root = ".."                     # folder that relative paths mean, relative to this file
+    output = "reports"              # output folder, relative to root
+    executor = "local"              # optional default for --executor
+
+    [[stages]]
+    stage = "ingest"                # one of the registered stage names
+    id = "ingest"                   # optional, unique; default: the stage name
+    inputs = ["raw/records/*.txt"]  # the stage's own parameters, as in its schema
+    ...
+
+Every problem in the file (TOML syntax, unknown section or key, unknown stage, unknown or
+mistyped parameter, a stage whose required upstream stage is missing, duplicate ids) is collected
+and reported together in one :class:`SpecError` naming the file, stage and key, and listing what is
+allowed.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from trackaccel.errors import InputError
+from trackaccel.pipeline.params import check_value
+from trackaccel.pipeline.stages import KNOWN_STAGES, Stage, default_registry
+
+#: Keys of the ``[pipeline]`` table.
+PIPELINE_KEYS = ("name", "description", "root", "output", "executor")
+#: Keys of a ``[[stages]]`` entry that are not stage parameters.
+STAGE_META_KEYS = ("stage", "id")
+_ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+
+
+class SpecError(InputError):
+    """A pipeline file that cannot be run. ``problems`` lists every problem found (one line each)."""
+
+    def __init__(self, source, problem, *, line=None, field=None, problems=()):  # noqa: D107
+        super().__init__(source, problem, line=line, field=field)
+        self.problems = list(problems) or [problem]
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """One validated stage of a pipeline.
+
+    Attributes
+    ----------
+    id : str
+        Unique id in the pipeline (cache manifests are named after it).
+    stage : str
+        The registered stage name.
+    params : dict
+        Every parameter of the stage's schema: the file's values, the defaults for the rest.
+    given : tuple of str
+        The parameter keys the file set explicitly.
+    line : int or None
+        Line of the ``[[stages]]`` header in the file.
+    """
+
+    id: str
+    stage: str
+    params: dict[str, Any]
+    given: tuple[str, ...] = ()
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class PipelineSpec:
+    """A validated pipeline.
+
+    Attributes
+    ----------
+    path : Path
+        The pipeline file.
+    name, description : str
+    root : Path
+        Absolute folder against which relative paths are resolved.
+    out_dir : Path
+        Absolute output folder.
+    executor : str or None
+        The file's default executor spec.
+    stages : tuple of StageSpec
+        In run order.
+    """
+
+    path: Path
+    name: str
+    description: str
+    root: Path
+    out_dir: Path
+    executor: str | None
+    stages: tuple[StageSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def cache_dir(self) -> Path:
+        """Where stage manifests live: ``<output>/.cache``."""
+        return self.out_dir / ".cache"
+
+    def stage(self, stage_id: str) -> StageSpec:
+        for s in self.stages:
+            if s.id == stage_id:
+                return s
+        raise KeyError(stage_id)
+
+
+def _stage_header_lines(text: str) -> list[int]:
+    """1-based line numbers of the ``[[stages]]`` headers, in order."""
+    return [i for i, ln in enumerate(text.splitlines(), 1) if re.match(r"^\s*\[\[\s*stages\s*\]\]", ln)]
+
+
+def _fmt_allowed(names) -> str:
+    return ", ".join(sorted(names)) if names else "(none)"
+
+
+def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] | None = None) -> PipelineSpec:
+    """Read and validate a pipeline file.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The ``.toml`` file.
+    registry : mapping, optional
+        Stage name -> :class:`~trackaccel.pipeline.stages.Stage`; default: the built-in stages.
+
+    Returns
+    -------
+    PipelineSpec
+
+    Raises
+    ------
+    InputError
+        The file is missing, unreadable or not TOML.
+    SpecError
+        Anything else wrong with it; every problem is listed.
+    """
+    path = Path(path)
+    reg = default_registry() if registry is None else registry
+    if not path.is_file():
+        raise InputError(path, "pipeline file not found" if not path.exists() else "not a file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(path, f"cannot read pipeline file: {err}") from None
+    if not text.strip():
+        raise InputError(path, "pipeline file is empty")
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        m = re.search(r"\(at line (\d+)", str(err))
+        raise InputError(path, f"not valid TOML: {err}", line=int(m.group(1)) if m else None) from None
+
+    problems: list[str] = []
+    top_allowed = ("pipeline", "stages")
+    for key in doc:
+        if key not in top_allowed:
+            problems.append(f"unknown top-level key '{key}' (allowed: {', '.join(top_allowed)})")
+
+    head = doc.get("pipeline", {})
+    if not isinstance(head, dict):
+        problems.append("'pipeline' must be a table ([pipeline])")
+        head = {}
+    for key, val in head.items():
+        if key not in PIPELINE_KEYS:
+            problems.append(f"[pipeline]: unknown key '{key}' (allowed: {', '.join(PIPELINE_KEYS)})")
+        elif not isinstance(val, str):
+            problems.append(f"[pipeline]: key '{key}' must be a string, got {type(val).__name__} {val!r}")
+    strs = {k: v for k, v in head.items() if isinstance(v, str)}
+    root = (path.parent / strs.get("root", ".")).resolve()
+    out_dir = (root / strs.get("output", "reports")).resolve()
+    executor = strs.get("executor")
+    if executor is not None:
+        from trackaccel.executor import SPECS
+
+        if executor not in SPECS and not re.match(r"^(dask|tcp)://[^:/]+:\d+$", executor):
+            problems.append(
+                f"[pipeline]: executor {executor!r} is not one of {', '.join(SPECS)} or dask://HOST:PORT"
+            )
+
+    raw_stages = doc.get("stages", [])
+    if not isinstance(raw_stages, list) or not all(isinstance(s, dict) for s in raw_stages):
+        problems.append("'stages' must be an array of tables ([[stages]] entries)")
+        raw_stages = []
+    header_lines = _stage_header_lines(text)
+
+    specs: list[StageSpec] = []
+    seen_ids: set[str] = set()
+    seen_stages: set[str] = set()
+    for i, entry in enumerate(raw_stages):
+        line = header_lines[i] if i < len(header_lines) else None
+        where = f"stage {i + 1}" + (f" (line {line})" if line else "")
+        name = entry.get("stage")
+        if not isinstance(name, str) or not name:
+            problems.append(f"{where}: missing key 'stage' (the stage name: {_fmt_allowed(reg)})")
+            continue
+        where = f"{where} '{name}'"
+        if name not in reg:
+            if name in KNOWN_STAGES and registry is None:
+                problems.append(
+                    f"{where}: stage '{name}' is not available in this version of trackaccel "
+                    f"(available: {_fmt_allowed(reg)})"
+                )
+            else:
+                problems.append(f"{where}: unknown stage '{name}' (allowed: {_fmt_allowed(reg)})")
+            continue
+        st = reg[name]
+        sid = entry.get("id", name)
+        if not isinstance(sid, str) or not _ID_RE.match(sid):
+            problems.append(f"{where}: key 'id' must be a name of letters, digits, '_' or '-', got {sid!r}")
+            sid = name
+        if sid in seen_ids:
+            problems.append(f"{where}: id '{sid}' is used twice (give the stage a distinct 'id')")
+        seen_ids.add(sid)
+        params = st.defaults()
+        given = []
+        for key, val in entry.items():
+            if key in STAGE_META_KEYS:
+                continue
+            p = st.params.get(key)
+            if p is None:
+                allowed = [*STAGE_META_KEYS, *st.params]
+                problems.append(f"{where}: unknown key '{key}' (allowed: {', '.join(allowed)})")
+                continue
+            val, why = check_value(p, val)
+            if why:
+                problems.append(f"{where}: key '{key}' {why}")
+                continue
+            params[key] = val
+            given.append(key)
+        for key, p in st.params.items():
+            if p.required and key not in given:
+                problems.append(f"{where}: missing required key '{key}' ({p.describe()})")
+        for dep in st.needs:
+            if dep not in seen_stages:
+                problems.append(f"{where}: needs a '{dep}' stage earlier in the pipeline")
+        seen_stages.add(name)
+        specs.append(StageSpec(id=sid, stage=name, params=params, given=tuple(given), line=line))
+
+    if problems:
+        n = len(problems)
+        head_msg = problems[0] if n == 1 else f"{n} problems: " + "; ".join(problems)
+        raise SpecError(path, head_msg, problems=problems)
+
+    return PipelineSpec(
+        path=path.resolve(),
+        name=strs.get("name", path.stem),
+        description=strs.get("description", ""),
+        root=root,
+        out_dir=out_dir,
+        executor=executor,
+        stages=tuple(specs),
+    )

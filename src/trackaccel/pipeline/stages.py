@@ -1,0 +1,209 @@
+"""The stage registry: stage name -> (parameter schema, function(params, ctx) -> StageOutput).
+
+A stage is a thin wrapper over library functions: it reads what earlier stages wrote (through
+``ctx.upstream(name)``), calls the library, writes its files under the pipeline's output folder
+(atomically) and returns a :class:`StageOutput` naming those files and a few JSON values that later
+stages read. Stages never talk to each other any other way, so a cached stage can stand in for a
+run one (its values and files come back from its manifest).
+
+The nine stage names of the pipeline format are fixed (:data:`KNOWN_STAGES`); only those whose
+library exists are registered in :data:`STAGES` (see :mod:`trackaccel.pipeline.library`). Naming a
+known stage that is not available yet is an error that says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from trackaccel.errors import InputError
+from trackaccel.pipeline.params import Param
+
+if TYPE_CHECKING:  # pragma: no cover
+    from trackaccel.executor import Executor
+    from trackaccel.pipeline.runner import StageResult
+    from trackaccel.pipeline.spec import PipelineSpec
+
+log = logging.getLogger("trackaccel")
+
+#: The stage names of the pipeline format, in their natural order (issue 6).
+KNOWN_STAGES = ("ingest", "calibrate", "process", "batch", "stats", "damping", "fit", "settlement", "report")
+
+
+@dataclass
+class StageOutput:
+    """What a stage produced.
+
+    Attributes
+    ----------
+    files : list of Path
+        Every file the stage wrote (under the output folder). Hashed into the manifest; later
+        stages' cache keys depend on their contents.
+    values : dict
+        JSON-serialisable values for later stages and for ``run --json`` (paths as strings
+        relative to the pipeline root).
+    failures : list of dict
+        Items the stage could not process (``{"item": ..., "reason": ...}``); the stage itself
+        succeeded with the others.
+    """
+
+    files: list[Path] = field(default_factory=list)
+    values: dict[str, Any] = field(default_factory=dict)
+    failures: list[dict[str, str]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A registered stage.
+
+    Attributes
+    ----------
+    name : str
+        The name used in pipeline files.
+    summary : str
+        One line for ``--help`` and the docs.
+    params : mapping of str to Param
+        The parameter schema (every allowed key, its type and default).
+    run : callable
+        ``run(params, ctx) -> StageOutput``.
+    needs : tuple of str
+        Stages that must come earlier in the pipeline (their outputs are read).
+    uses : tuple of str
+        Stages read when present earlier in the pipeline.
+    inputs : callable, optional
+        ``inputs(params, ctx) -> list[Path]``: files outside the output folder the stage reads
+        (their SHA-256 goes into the cache key). Must not depend on upstream outputs.
+    version : int
+        Bumped when the stage's output for the same inputs changes, so old caches are redone.
+    """
+
+    name: str
+    summary: str
+    params: Mapping[str, Param]
+    run: Callable[[dict[str, Any], StageContext], StageOutput]
+    needs: tuple[str, ...] = ()
+    uses: tuple[str, ...] = ()
+    inputs: Callable[[dict[str, Any], StageContext], list[Path]] | None = None
+    version: int = 1
+
+    def defaults(self) -> dict[str, Any]:
+        return {k: p.default for k, p in self.params.items() if not p.required}
+
+
+#: name -> Stage, for every stage whose library is available.
+STAGES: dict[str, Stage] = {}
+
+
+def register(stage: Stage, registry: dict[str, Stage] | None = None) -> Stage:
+    """Add ``stage`` to ``registry`` (default :data:`STAGES`) and return it."""
+    (STAGES if registry is None else registry)[stage.name] = stage
+    return stage
+
+
+def default_registry() -> dict[str, Stage]:
+    """The built-in stages (importing their definitions on first call)."""
+    from trackaccel.pipeline import library  # noqa: F401 - registers the stages
+
+    return STAGES
+
+
+class StageContext:
+    """What a stage function sees besides its parameters.
+
+    Attributes
+    ----------
+    pipeline : PipelineSpec
+        The parsed pipeline.
+    stage_id : str
+        This stage's id in the pipeline.
+    root : Path
+        Folder relative paths in the pipeline are resolved against.
+    out_dir : Path
+        The output folder (``[pipeline] output``); stages write only below it.
+    """
+
+    def __init__(
+        self,
+        pipeline: PipelineSpec,
+        stage_id: str,
+        upstream: Mapping[str, StageResult],
+        executor_factory: Callable[[], Executor] | None = None,
+    ) -> None:
+        self.pipeline = pipeline
+        self.stage_id = stage_id
+        self.root = pipeline.root
+        self.out_dir = pipeline.out_dir
+        self._upstream = dict(upstream)
+        self._executor_factory = executor_factory
+
+    # paths --------------------------------------------------------------------------------
+    def path(self, p: str | os.PathLike[str]) -> Path:
+        """``p`` resolved against the pipeline root (absolute paths are kept)."""
+        p = Path(p).expanduser()
+        return p if p.is_absolute() else self.root / p
+
+    def output(self, rel: str | os.PathLike[str]) -> Path:
+        """A path below the output folder."""
+        return self.out_dir / rel
+
+    def rel(self, p: str | os.PathLike[str]) -> str:
+        """``p`` relative to the pipeline root when below it (for manifests and JSON)."""
+        p = Path(p)
+        try:
+            return p.resolve().relative_to(self.root.resolve()).as_posix()
+        except ValueError:
+            return str(p)
+
+    def glob(self, patterns: Iterable[str], *, what: str = "files") -> list[Path]:
+        """Sorted, de-duplicated files matching ``patterns`` (relative to the root).
+
+        Raises
+        ------
+        InputError
+            A pattern that matches no file.
+        """
+        found: dict[Path, None] = {}
+        for pat in patterns:
+            p = self.path(pat)
+            if any(ch in str(pat) for ch in "*?["):
+                anchor = Path(p.anchor) if p.is_absolute() else self.root
+                rel = p.relative_to(anchor) if p.is_absolute() else Path(pat)
+                hits = sorted(q for q in anchor.glob(str(rel)) if q.is_file())
+            else:
+                hits = [p] if p.is_file() else []
+            if not hits:
+                raise InputError(self.pipeline.path, f"stage '{self.stage_id}': no {what} match {pat!r} (root {self.root})")
+            for h in hits:
+                found[h] = None
+        return list(found)
+
+    # upstream -----------------------------------------------------------------------------
+    def upstream(self, name: str) -> StageResult | None:
+        """The result of the latest earlier stage with this id or stage name, or None."""
+        return self._upstream.get(name)
+
+    def need(self, name: str) -> StageResult:
+        """Like :meth:`upstream` but the stage must be there (the spec checked it)."""
+        res = self._upstream.get(name)
+        if res is None:  # pragma: no cover - prevented by spec validation
+            raise InputError(self.pipeline.path, f"stage '{self.stage_id}' needs stage '{name}' earlier in the pipeline")
+        return res
+
+    # work ---------------------------------------------------------------------------------
+    @property
+    def executor(self) -> Executor:
+        """The run's executor (started on first use, shared by every stage, closed by the runner)."""
+        if self._executor_factory is None:
+            from trackaccel.executor import get_executor
+
+            ex = get_executor("serial")
+            self._executor_factory = lambda: ex
+        return self._executor_factory()
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], *, desc: str) -> list[Any]:
+        """``executor.map(fn, items, return_exceptions=True)``: a bad item becomes a Failure."""
+        return self.executor.map(fn, list(items), desc=f"{self.stage_id}: {desc}", return_exceptions=True)

@@ -1,0 +1,429 @@
+"""Pipelines as data: validation in full before anything runs, caching by content hash, stage
+status and failure handling, executor independence, and the ``run`` command.
+
+Most tests use a tiny registry of arithmetic stages defined here (their outputs are exact, so a
+cache hit and a rerun are told apart by content), plus the real thesis pipeline for the command.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from trackaccel.cli import main
+from trackaccel.errors import InputError, ParameterError
+from trackaccel.pipeline import SpecError, parse_pipeline, run_pipeline
+from trackaccel.pipeline.params import REQUIRED, Param
+from trackaccel.pipeline.stages import Stage, StageOutput, register
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------------------------
+# a small registry: numbers in text files; read -> scale -> total, and an independent 'count'
+# ----------------------------------------------------------------------------------------------
+def _read_numbers(path: str) -> float:
+    """Sum of the numbers in a file (module level: picklable for process and Dask executors)."""
+    text = Path(path).read_text()
+    try:
+        return sum(float(w) for w in text.split())
+    except ValueError:
+        raise InputError(path, "not a list of numbers") from None
+
+
+def _read_inputs(params, ctx):
+    return ctx.glob(params["inputs"], what="number files")
+
+
+def _read_run(params, ctx):
+    files = _read_inputs(params, ctx)
+    sums = ctx.map(_read_numbers, [str(f) for f in files], desc="files")
+    out, failures, good = ctx.output("sums.json"), [], {}
+    for f, s in zip(files, sums, strict=True):
+        if not s and not isinstance(s, float):
+            failures.append({"item": ctx.rel(f), "reason": s.message})
+        else:
+            good[ctx.rel(f)] = s
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(good, sort_keys=True))
+    return StageOutput(files=[out], values={"sums": str(out)}, failures=failures)
+
+
+def _scale_run(params, ctx):
+    sums = json.loads(Path(ctx.need("read").values["sums"]).read_text())
+    out = ctx.output("scaled.json")
+    out.write_text(json.dumps({k: v * params["factor"] for k, v in sums.items()}, sort_keys=True))
+    return StageOutput(files=[out], values={"scaled": str(out)})
+
+
+def _total_run(params, ctx):
+    scaled = json.loads(Path(ctx.need("scale").values["scaled"]).read_text())
+    if params["fail"]:
+        raise ParameterError("total: asked to fail")
+    out = ctx.output("total.txt")
+    total = sum(scaled.values()) + params["offset"]
+    out.write_text(f"{total!r}\n")
+    return StageOutput(files=[out], values={"total": total})
+
+
+def _count_inputs(params, ctx):
+    return [ctx.path(params["file"])]
+
+
+def _count_run(params, ctx):
+    n = len(ctx.path(params["file"]).read_text().split())
+    out = ctx.output("count.txt")
+    out.write_text(f"{n}\n")
+    return StageOutput(files=[out], values={"count": n})
+
+
+def make_registry():
+    reg: dict[str, Stage] = {}
+    register(Stage("read", "sum each number file", {"inputs": Param("glob", REQUIRED, "number files")}, _read_run, inputs=_read_inputs), reg)
+    register(Stage("scale", "multiply", {"factor": Param("float", 1.0, "factor [-]", min=0)}, _scale_run, needs=("read",)), reg)
+    register(
+        Stage(
+            "total",
+            "add up",
+            {"offset": Param("float", 0.0, "added [-]"), "fail": Param("bool", False, "raise"), "mode": Param("str", "sum", "how", choices=("sum",))},
+            _total_run,
+            needs=("scale",),
+        ),
+        reg,
+    )
+    register(Stage("count", "count words", {"file": Param("path", REQUIRED, "a file")}, _count_run, inputs=_count_inputs), reg)
+    return reg
+
+
+PIPE = """
+[pipeline]
+name = "toy"
+root = "."
+output = "out"
+
+[[stages]]
+stage = "read"
+inputs = "data/*.txt"
+
+[[stages]]
+stage = "scale"
+factor = {factor}
+
+[[stages]]
+stage = "total"
+offset = 0.5
+fail = {fail}
+
+[[stages]]
+stage = "count"
+file = "notes.txt"
+"""
+
+
+@pytest.fixture()
+def toy(tmp_path):
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "a.txt").write_text("1 2 3\n")
+    (tmp_path / "data" / "b.txt").write_text("10 20\n")
+    (tmp_path / "notes.txt").write_text("three little words\n")
+
+    def write(factor="2", fail="false"):
+        p = tmp_path / "toy.toml"
+        p.write_text(PIPE.format(factor=factor, fail=fail))
+        return p
+
+    write()
+    return tmp_path, write, make_registry()
+
+
+def _statuses(res):
+    return {s.id: s.status for s in res.stages}
+
+
+# ----------------------------------------------------------------------------------------------
+# caching
+# ----------------------------------------------------------------------------------------------
+def test_first_run_then_cached(toy):
+    root, write, reg = toy
+    r1 = run_pipeline(write(), registry=reg, executor="serial")
+    assert _statuses(r1) == {"read": "ran", "scale": "ran", "total": "ran", "count": "ran"}
+    # (1+2+3 + 10+20) * 2 + 0.5 = 72.5: the stages really ran and passed data along
+    assert (root / "out" / "total.txt").read_text() == "72.5\n"
+    assert r1.stage("total").values["total"] == 72.5
+    assert (root / "out" / ".cache" / "total.json").is_file()
+    r2 = run_pipeline(write(), registry=reg, executor="serial")
+    assert set(_statuses(r2).values()) == {"cached"}
+    assert r2.stage("total").values["total"] == 72.5  # values come back from the manifest
+    assert r2.executor["started"] is False  # a cached run starts no workers
+
+
+def test_changed_parameter_reruns_stage_and_downstream_only(toy):
+    root, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    r = run_pipeline(write(factor="3"), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "cached", "scale": "ran", "total": "ran", "count": "cached"}
+    assert "factor" in r.stage("scale").reason
+    assert (root / "out" / "total.txt").read_text() == "108.5\n"  # 36 * 3 + 0.5
+
+
+def test_changed_input_file_reruns_exactly_affected(toy):
+    root, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    (root / "notes.txt").write_text("now four little words\n")
+    r = run_pipeline(write(), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "cached", "scale": "cached", "total": "cached", "count": "ran"}
+    assert r.stage("count").values["count"] == 4
+    assert "notes.txt" in r.stage("count").reason
+    (root / "data" / "b.txt").write_text("10 21\n")
+    r = run_pipeline(write(), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "ran", "scale": "ran", "total": "ran", "count": "cached"}
+    assert (root / "out" / "total.txt").read_text() == "74.5\n"
+
+
+def test_upstream_rerun_with_identical_output_keeps_downstream_cached(toy):
+    """The key is the content of the inputs, not the fact that upstream ran."""
+    root, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    r = run_pipeline(write(), registry=reg, executor="serial", force=False)
+    (root / "data" / "a.txt").write_text("3 2 1\n")  # new bytes, same sum
+    r = run_pipeline(write(), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "ran", "scale": "cached", "total": "cached", "count": "cached"}
+
+
+def test_deleted_or_edited_output_reruns_its_stage(toy):
+    root, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    (root / "out" / "count.txt").unlink()
+    (root / "out" / "total.txt").write_text("tampered\n")
+    r = run_pipeline(write(), registry=reg, executor="serial")
+    assert r.status("count") == "ran" and "missing" in r.stage("count").reason
+    assert r.status("total") == "ran" and "changed" in r.stage("total").reason
+    assert (root / "out" / "total.txt").read_text() == "72.5\n"
+
+
+def test_force_reruns_everything(toy):
+    _, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    r = run_pipeline(write(), registry=reg, executor="serial", force=True)
+    assert set(_statuses(r).values()) == {"ran"}
+
+
+def test_dry_run_writes_nothing_and_reports_plan(toy):
+    root, write, reg = toy
+    r = run_pipeline(write(), registry=reg, dry_run=True)
+    assert set(_statuses(r).values()) == {"would run"}
+    assert not (root / "out").exists()
+    run_pipeline(write(), registry=reg, executor="serial")
+    r = run_pipeline(write(factor="5"), registry=reg, dry_run=True)
+    assert _statuses(r) == {"read": "cached", "scale": "would run", "total": "would run", "count": "cached"}
+    assert (root / "out" / "total.txt").read_text() == "72.5\n"  # untouched
+
+
+# ----------------------------------------------------------------------------------------------
+# failures
+# ----------------------------------------------------------------------------------------------
+def test_failed_stage_skips_dependents_not_others(toy):
+    root, write, reg = toy
+    run_pipeline(write(), registry=reg, executor="serial")
+    r = run_pipeline(write(factor="4", fail="true"), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "cached", "scale": "ran", "total": "failed", "count": "cached"}
+    assert r.stage("total").reason == "total: asked to fail"
+    assert not r.ok
+    assert not (root / "out" / ".cache" / "total.json").exists()  # retried next time
+    r = run_pipeline(write(factor="4"), registry=reg, executor="serial")
+    assert r.status("total") == "ran" and r.ok
+
+
+def test_bad_item_is_reported_and_batch_goes_on(toy):
+    root, write, reg = toy
+    (root / "data" / "c.txt").write_text("7 eight 9\n")
+    r = run_pipeline(write(), registry=reg, executor="serial")
+    assert r.ok and r.status("read") == "ran"
+    assert r.stage("read").failures == [{"item": "data/c.txt", "reason": f"{root / 'data' / 'c.txt'}: not a list of numbers"}]
+    assert (root / "out" / "total.txt").read_text() == "72.5\n"  # the good files still count
+    assert r.to_dict()["failures"][0]["stage"] == "read"
+
+
+@pytest.mark.parametrize("executor", ["local", "dask-local"])
+def test_same_outputs_whichever_executor(toy, executor):
+    root, write, reg = toy
+    for i in range(6):
+        (root / "data" / f"x{i}.txt").write_text(" ".join(str(0.1 * k * (i + 1)) for k in range(50)) + "\n")
+    ref = run_pipeline(write(), registry=reg, executor="serial")
+    ref_files = {f["path"]: f["sha256"] for s in ref.stages for f in s.files}
+    shutil.rmtree(root / "out")
+    kwargs = {"workers": 1} if executor == "dask-local" else {"workers": 2}
+    r = run_pipeline(write(), registry=reg, executor=executor, **kwargs)
+    assert r.executor["spec"] == executor and r.executor["started"] is True
+    assert {f["path"]: f["sha256"] for s in r.stages for f in s.files} == ref_files
+
+
+# ----------------------------------------------------------------------------------------------
+# validation: every problem at once, naming file, stage and key; nothing runs
+# ----------------------------------------------------------------------------------------------
+BAD = """
+[pipeline]
+root = "."
+output = "out"
+colour = "blue"
+
+[[stages]]
+stage = "read"
+inputs = "data/*.txt"
+input = "typo"
+
+[[stages]]
+stage = "scale"
+factor = "two"
+
+[[stages]]
+stage = "smooth"
+
+[[stages]]
+stage = "total"
+mode = "mean"
+"""
+
+
+def test_spec_reports_every_problem_and_nothing_runs(toy):
+    root, _, reg = toy
+    p = root / "bad.toml"
+    p.write_text(BAD)
+    with pytest.raises(SpecError) as ei:
+        run_pipeline(p, registry=reg)
+    err = ei.value
+    msg = str(err)
+    assert msg.startswith(str(p)) and "\n" not in msg
+    assert len(err.problems) == 5, err.problems
+    assert "[pipeline]: unknown key 'colour'" in msg
+    assert "stage 1 (line 7) 'read': unknown key 'input' (allowed: stage, id, inputs)" in msg
+    assert "stage 2 (line 12) 'scale': key 'factor' must be a number, got str 'two'" in msg
+    assert "unknown stage 'smooth' (allowed: count, read, scale, total)" in msg
+    assert "'total': key 'mode' 'mean' is not one of 'sum'" in msg
+    assert not (root / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ('[[stages]]\nstage = "scale"\n', "needs a 'read' stage earlier"),
+        ('[[stages]]\nstage = "count"\n', "missing required key 'file'"),
+        ('[[stages]]\nstage = "count"\nfile = 3\n', "key 'file' must be a path"),
+        ('[[stages]]\nstage = "count"\nfile = "n"\n[[stages]]\nstage = "count"\nfile = "m"\n', "id 'count' is used twice"),
+        ('[[stages]]\nstage = "read"\ninputs = ["a"]\n[[stages]]\nstage = "scale"\nfactor = -1\n', "below the minimum 0"),
+        ('[[stages]]\nfactor = 1\n', "missing key 'stage'"),
+        ('[pipeline]\nexecutor = "gpu"\n', "executor 'gpu' is not one of"),
+        ('[pipeline\n', "not valid TOML"),
+        ("", "pipeline file is empty"),
+    ],
+)
+def test_spec_errors(tmp_path, text, match):
+    p = tmp_path / "p.toml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=match):
+        parse_pipeline(p, make_registry())
+
+
+def test_missing_pipeline_and_missing_inputs_fail_before_running(tmp_path):
+    with pytest.raises(InputError, match="pipeline file not found"):
+        parse_pipeline(tmp_path / "nope.toml", make_registry())
+    p = tmp_path / "p.toml"
+    p.write_text('[pipeline]\noutput = "out"\n[[stages]]\nstage = "count"\nfile = "notes.txt"\n'
+                 '[[stages]]\nstage = "read"\ninputs = "data/*.dat"\n')
+    with pytest.raises(InputError) as ei:
+        run_pipeline(p, registry=make_registry())
+    assert "stage 'count': input file" in str(ei.value) and "not found" in str(ei.value)
+    assert "no number files match 'data/*.dat'" in str(ei.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_known_but_unavailable_stage_says_so(tmp_path):
+    from trackaccel.pipeline import KNOWN_STAGES, default_registry
+
+    missing = [s for s in KNOWN_STAGES if s not in default_registry()]
+    if not missing:
+        pytest.skip("every known stage is available")
+    p = tmp_path / "p.toml"
+    p.write_text(f'[[stages]]\nstage = "{missing[0]}"\n')
+    with pytest.raises(SpecError, match=f"stage '{missing[0]}' is not available in this version"):
+        parse_pipeline(p)
+
+
+# ----------------------------------------------------------------------------------------------
+# the shipped pipelines and the command
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["thesis", "quick"])
+def test_shipped_pipelines_validate(name):
+    spec = parse_pipeline(REPO / "pipelines" / f"{name}.toml")
+    assert spec.root == REPO and spec.stages
+    assert spec.out_dir.is_relative_to(REPO / "reports")
+
+
+def _copy_repo_pipeline(tmp_path, name):
+    """The shipped pipeline, run on the repo's raw/ but writing into tmp_path."""
+    text = (REPO / "pipelines" / f"{name}.toml").read_text()
+    text = text.replace('root = ".."', f'root = "{REPO.as_posix()}"').replace(
+        'output = "reports', f'output = "{(tmp_path / "reports").as_posix()}'
+    )
+    assert str(REPO) in text and str(tmp_path) in text
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def test_cli_run_json_and_rerun_cached(tmp_path):
+    p = _copy_repo_pipeline(tmp_path, "quick")
+    runner = CliRunner()
+    r1 = runner.invoke(main, ["run", str(p), "--json", "--executor", "serial"])
+    assert r1.exit_code == 0, r1.output
+    d1 = json.loads(r1.stdout)
+    assert d1["ok"] is True and d1["name"] == "quick"
+    assert {s["status"] for s in d1["stages"]} == {"ran"}
+    assert d1["outputs"] and Path(d1["output_dir"]).is_relative_to(tmp_path)
+    for f in d1["outputs"]:
+        assert (REPO / f).is_file() or Path(f).is_file()
+    assert d1["provenance"]["pipeline_file"]["sha256"]
+    assert all(len(i["sha256"]) == 64 for i in d1["provenance"]["inputs"])
+    r2 = runner.invoke(main, ["run", str(p), "--json"])
+    assert {s["status"] for s in json.loads(r2.stdout)["stages"]} == {"cached"}
+    rec = json.loads((Path(d1["output_dir"]) / "pipeline.json").read_text())
+    assert rec["counts"]["cached"] == len(d1["stages"])
+
+
+def test_cli_dry_run_and_errors(tmp_path):
+    p = _copy_repo_pipeline(tmp_path, "quick")
+    runner = CliRunner()
+    r = runner.invoke(main, ["run", str(p), "--dry-run"])
+    assert r.exit_code == 0, r.output
+    assert "would run" in r.stdout and "[dry run]" in r.stdout
+    assert not (tmp_path / "reports").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[stages]]\nstage = "damping"\ncatalgo = "raw/catalog"\n')
+    r = runner.invoke(main, ["run", str(bad)])
+    assert r.exit_code == 2
+    assert r.stderr.count("\n") == 1 and "unknown key 'catalgo'" in r.stderr and str(bad) in r.stderr
+    r = runner.invoke(main, ["run", str(p), "--executor", "cloud"])
+    assert r.exit_code == 2 and "unknown executor 'cloud'" in r.stderr
+    r = runner.invoke(main, ["run", str(tmp_path / "missing.toml")])
+    assert r.exit_code == 2 and "pipeline file not found" in r.stderr
+
+
+def test_thesis_damping_reproduces_table_4_5_4_6(tmp_path):
+    """The damping stage on the catalog's Tables 4.5/4.6 peaks gives the thesis's "average of
+    these decrements is 24 %" (4.11.5), printed as a whole percent, so within +-0.5."""
+    import polars as pl
+
+    p = _copy_repo_pipeline(tmp_path, "thesis")
+    spec = parse_pipeline(p)
+    ids = [s.id for s in spec.stages if s.stage == "damping"]
+    r = run_pipeline(p, executor="serial")
+    assert r.status(ids[0]) == "ran", r.stage(ids[0]).reason
+    df = pl.read_parquet(tmp_path / "reports" / "damping.parquet")
+    assert sorted(df["run"].to_list()) == [67, 76]
+    assert abs(df["thesis_decrement_percent"].mean() - 24.0) < 0.5
+    # the standard damping ratio from the same peaks is far lower (natural log, zeta formula)
+    assert (df["damping_percent_of_critical"] < 10).all()
