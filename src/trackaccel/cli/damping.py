@@ -62,7 +62,7 @@ def _text(res: Any, source: str | None) -> str:
 
 @click.command("damping")
 @click.argument("file", required=False, type=click.Path(dir_okay=False, path_type=str))
-@click.option("--start", type=float, default=None, help="Start of a given free-vibration stretch [s].")
+@click.option("--start", type=float, default=None, help="Start of a given free-vibration stretch [s, record time].")
 @click.option("--end", type=float, default=None, help="End of the stretch [s].")
 @click.option("--cycles", "n_cycles", type=int, default=None,
               help="Cycles n between x0 and xn (default: all above the noise, for a record; 2 for --peaks).")

@@ -1225,14 +1225,17 @@ def analyse_record(record: Any, **kw: Any) -> DampingResult:
     record : Record
         The record (volts or m/s^2; the decrement does not depend on the unit).
     **kw
-        Passed to :func:`analyse_damping` (``start``, ``end`` [s from the record's first sample],
-        ``n_cycles``, ``k`` [N/m], ``m`` [kg], ...).
+        Passed to :func:`analyse_damping` (``start``, ``end`` [s], here on the record's own time
+        axis ``record.time``, i.e. including ``record.t0``; ``n_cycles``, ``k`` [N/m], ``m`` [kg]).
 
     Returns
     -------
     DampingResult
     """
     src = record.meta.source or "<record>"
+    for key in ("start", "end"):
+        if kw.get(key) is not None:
+            kw[key] = float(kw[key]) - record.t0
     try:
         res = analyse_damping(record.samples, record.fs, **kw)
     except QualityError as err:
