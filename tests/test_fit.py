@@ -281,3 +281,15 @@ def test_fit_and_write(tmp_path):
     assert doc["track"]["kb"] == pytest.approx(res.kb_n_per_m) and doc["defect"]["name"] == "site2"
     d = json.loads(files[1].read_text())
     assert d["target_mm"] == {"aqmh4228": 2.8} and d["kb_ci95_n_per_m"] is None  # Table 4.3: no interval
+
+
+def test_vehicle_parallel_fit_equals_serial(synthetic_fit):
+    from trackaccel.executor import get_executor
+
+    kb_true, targets, res = synthetic_fit
+    with get_executor("local", workers=2) as ex:
+        par = F.fit_site(2, targets=targets, base_params=short_base(), executor=ex, n_grid=4, xtol=1e-3)
+    # the same runs in another process: identical numbers, whichever executor ran them
+    assert par.kb_n_per_m == res.kb_n_per_m
+    assert [v.kb_ci95_n_per_m for v in par.vehicles] == [v.kb_ci95_n_per_m for v in res.vehicles]
+    assert par.model_runs == res.model_runs

@@ -645,6 +645,19 @@ def _peak_job(job: tuple[Any, float]) -> float:
     return peak_displacement_mm(params.replace(track__kb=float(kb)))
 
 
+def _vehicle_peak(params: Any, job: Callable[[tuple[Any, float]], float], label: str) -> CachedPeak:
+    def batch(kbs: list[float]) -> list[float]:
+        return [job((params, k)) for k in kbs]
+
+    return CachedPeak(batch, label=label)
+
+
+def _fit_vehicle_job(args: tuple[Any, ...]) -> VehicleFit:
+    """Executor job: one vehicle's whole fit (module level: picklable)."""
+    params, target, kb_range, xtol, n_grid, job, label = args
+    return fit_vehicle(_vehicle_peak(params, job, label), target, kb_range, xtol, n_grid)
+
+
 def _custom_peak_job(peak_fn: Callable[[Any], float], job: tuple[Any, float]) -> float:
     params, kb = job
     return abs(float(peak_fn(params.replace(track__kb=float(kb)))))
@@ -748,25 +761,27 @@ def fit_site(
     own = executor is None or isinstance(executor, str)
     ex = get_executor(executor) if own else executor
     try:
-        # all grid runs of all vehicles in one parallel batch
-        jobs = [(params_v[v], k) for v in vehicles for k in grid]
-        grid_mm = ex.map(job, jobs, desc=f"fit site {site}: grid")
         ex_desc = ex.describe()
+        if len(vehicles) > 1 and ex.workers > 1:
+            # one whole fit (grid + Brent) per vehicle, the vehicles in parallel
+            fits = ex.map(_fit_vehicle_job,
+                          [(params_v[v], by_vehicle[v], (lo, hi), xtol, n_grid, job, f"site {site}, {v}") for v in vehicles],
+                          desc=f"fit site {site}")
+        else:
+            # one vehicle (or one worker): the grid runs in parallel, Brent's steps in this process
+            jobs = [(params_v[v], k) for v in vehicles for k in grid]
+            grid_mm = ex.map(job, jobs, desc=f"fit site {site}: grid")
+            for iv, v in enumerate(vehicles):
+                peak = _vehicle_peak(params_v[v], job, f"site {site}, {v}")
+                for k, mm in zip(grid, grid_mm[iv * n_grid:(iv + 1) * n_grid], strict=True):
+                    peak.cache[k] = float(mm)
+                peak.runs = n_grid
+                fits.append(fit_vehicle(peak, by_vehicle[v], (lo, hi), xtol, n_grid))
     finally:
         if own:
             ex.close()
-    for iv, v in enumerate(vehicles):
-        pv = params_v[v]
-
-        def batch(kbs: list[float], _pv: Any = pv) -> list[float]:
-            return [job((_pv, k)) for k in kbs]
-
-        peak = CachedPeak(batch, label=f"site {site}, {v}")
-        for k, mm in zip(grid, grid_mm[iv * n_grid:(iv + 1) * n_grid], strict=True):
-            peak.cache[k] = float(mm)
-        peak.runs = n_grid
-        fits.append(fit_vehicle(peak, by_vehicle[v], (lo, hi), xtol, n_grid))
-        log.info("site %d %s: kb = %.4g N/m (%d runs)", site, v, fits[-1].kb_n_per_m, peak.runs)
+    for f in fits:
+        log.info("site %d %s: kb = %.4g N/m (%d runs)", site, f.vehicle, f.kb_n_per_m, f.model_runs)
     kb, ci, rule = combine_log_kb(fits)
     base = base_params
     if base is None:
