@@ -136,53 +136,38 @@ def assemble_track(track: TrackParams) -> TrackSystem:
     for k in range(4):
         mdiag[sleeper[:, k]] = smass[k]
 
-    rows: list[np.ndarray] = []
-    cols: list[np.ndarray] = []
-    kval: list[np.ndarray] = []
-    crow: list[np.ndarray] = []
-    ccol: list[np.ndarray] = []
-    cval: list[np.ndarray] = []
-
-    def add(block: np.ndarray, dofs: np.ndarray, target: str) -> None:
-        d = np.asarray(dofs)
-        keep = d >= 0  # -1 marks a clamped DOF
-        d2 = d[keep]
-        b = block[np.ix_(keep, keep)]
-        r, c = np.meshgrid(d2, d2, indexing="ij")
-        if target == "K":
-            rows.append(r.ravel()); cols.append(c.ravel()); kval.append(b.ravel())
-        else:
-            crow.append(r.ravel()); ccol.append(c.ravel()); cval.append(b.ravel())
-
     ke = rail_element_stiffness(track.EIr, track.spacing)
-    for rail in range(2):
-        for e in range(n + 1):  # bays, including the two end bays to the clamped ends
-            left = e - 1
-            right = e
-            dofs = np.array([
-                rail_w[rail, left] if left >= 0 else -1,
-                rail_t[rail, left] if left >= 0 else -1,
-                rail_w[rail, right] if right < n else -1,
-                rail_t[rail, right] if right < n else -1,
-            ])
-            add(ke, dofs, "K")
-
-    ks_el = sleeper_stiffness(track.EIs, track.sl)
-    pair = np.array([[1.0, -1.0], [-1.0, 1.0]])
     kb = track.kb_array()
     cb = track.cb_array()
     cp = track.c_pad
-    for i in range(n):
-        add(ks_el, sleeper[i], "K")
-        for rail in range(2):
-            d = np.array([rail_w[rail, i], seat[i, rail]])
-            add(track.kp * pair, d, "K")
-            add(cp * pair, d, "C")
-            add(np.array([[kb[i, rail]]]), np.array([seat[i, rail]]), "K")
-            add(np.array([[cb[i, rail]]]), np.array([seat[i, rail]]), "C")
+    krows, kcols, kvals = [], [], []
+    crows, ccols, cvals = [], [], []
 
-    K = sp.csr_matrix((np.concatenate(kval), (np.concatenate(rows), np.concatenate(cols))), shape=(ndof, ndof))
-    C = sp.csr_matrix((np.concatenate(cval), (np.concatenate(crow), np.concatenate(ccol))), shape=(ndof, ndof))
+    def add_blocks(block: np.ndarray, dofs: np.ndarray, rows: list, cols: list, vals: list) -> None:
+        """Scatter ``block`` (m, m) or per-element blocks (ne, m, m) at ``dofs`` (ne, m); -1 = clamped."""
+        d = np.atleast_2d(dofs)
+        blk = np.broadcast_to(block, (d.shape[0],) + block.shape[-2:])
+        r = np.repeat(d[:, :, None], d.shape[1], axis=2)
+        c = np.repeat(d[:, None, :], d.shape[1], axis=1)
+        keep = (r >= 0) & (c >= 0)
+        rows.append(r[keep]); cols.append(c[keep]); vals.append(blk[keep])
+
+    for rail in range(2):
+        w = np.concatenate([[-1], rail_w[rail], [-1]])
+        th = np.concatenate([[-1], rail_t[rail], [-1]])
+        dofs = np.column_stack([w[:-1], th[:-1], w[1:], th[1:]])  # n+1 bays incl. the end bays
+        add_blocks(ke, dofs, krows, kcols, kvals)
+    add_blocks(sleeper_stiffness(track.EIs, track.sl), sleeper, krows, kcols, kvals)
+    pair = np.array([[1.0, -1.0], [-1.0, 1.0]])
+    for rail in range(2):
+        d = np.column_stack([rail_w[rail], seat[:, rail]])
+        add_blocks(track.kp * pair, d, krows, kcols, kvals)
+        add_blocks(cp * pair, d, crows, ccols, cvals)
+        krows.append(seat[:, rail]); kcols.append(seat[:, rail]); kvals.append(kb[:, rail])
+        crows.append(seat[:, rail]); ccols.append(seat[:, rail]); cvals.append(cb[:, rail])
+
+    K = sp.csr_matrix((np.concatenate(kvals), (np.concatenate(krows), np.concatenate(kcols))), shape=(ndof, ndof))
+    C = sp.csr_matrix((np.concatenate(cvals), (np.concatenate(crows), np.concatenate(ccols))), shape=(ndof, ndof))
     M = sp.diags(mdiag).tocsr()
     is_rot = np.zeros(ndof, bool)
     is_rot[rail_t.ravel()] = True
@@ -226,6 +211,8 @@ class VehicleSystem:
         otherwise): the force on the free DOFs is ``-(K_body @ q_body + C_body @ qdot_body)``.
     mass_body : ndarray (2,)
         Body mass and roll inertia ``[mv, I_body_roll]``.
+    K_bb : ndarray (2, 2)
+        Stiffness of the body DOFs on the secondary springs (frozen only).
     """
 
     M: np.ndarray
@@ -240,6 +227,7 @@ class VehicleSystem:
     K_body: np.ndarray
     C_body: np.ndarray
     mass_body: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    K_bb: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
 
     @property
     def ndof(self) -> int:
@@ -326,6 +314,7 @@ def assemble_vehicle(vehicle: VehicleParams, frozen_body: bool = True) -> Vehicl
             labels=labels[:nb], wheel_dofs=wheel_dofs, wheel_rail=wheel_rail, wheel_offset=wheel_offset,
             is_rotation=is_rot[free], frozen_body=True, K_body=K[np.ix_(free, body)].copy(),
             C_body=C[np.ix_(free, body)].copy(), mass_body=m[body].copy(),
+            K_bb=K[np.ix_(body, body)].copy(),
         )
     return VehicleSystem(
         M=np.diag(m), C=C, K=K, labels=labels, wheel_dofs=wheel_dofs, wheel_rail=wheel_rail,

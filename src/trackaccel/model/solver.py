@@ -43,7 +43,7 @@ from trackaccel.model.assembly import (
 )
 from trackaccel.model.contact import hertz_constant, linear_stiffness
 from trackaccel.model.defects import Defect
-from trackaccel.model.params import G, ModelParams
+from trackaccel.model.params import G, ModelParams, VehicleParams
 
 log = logging.getLogger("trackaccel")
 
@@ -81,6 +81,7 @@ class Problem:
     doff: np.ndarray
     body_q: np.ndarray  # frozen body [bounce, roll]
     defect: Defect
+    F_grav: np.ndarray | None = None  # gravity only [N]
 
 
 def _band_width(A: sp.spmatrix) -> int:
@@ -102,7 +103,8 @@ def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | N
     """Assemble the frozen-body system and the run geometry for ``params``.
 
     ``body_q`` is the frozen body ``[bounce, roll]``; by default the static value with the body
-    free, scaled by ``run.body_height_factor``, plus ``run.body_roll``.
+    free (:func:`static_body_position`), scaled by ``run.body_height_factor``, plus
+    ``run.body_roll``.
     """
     track = assemble_track(params.track)
     veh = assemble_vehicle(params.vehicle, frozen_body=True)
@@ -111,23 +113,36 @@ def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | N
     mdiag = M.diagonal().copy()
     rot = np.concatenate([track.is_rotation, veh.is_rotation])
     Ch = hertz_constant(params.contact)
-    if body_q is None:
-        qs = static_body_position(params, defect)
-        body_q = np.array([params.run.body_height_factor * qs[0], qs[1] + params.run.body_roll])
-    F0 = np.where(rot, 0.0, -G * mdiag)
-    F0[track.ndof:] += -veh.K_body @ body_q
+    F_grav = np.where(rot, 0.0, -G * mdiag)
     bw = max(_band_width(K), _band_width(C))
     dxs, dzs, doff = defect.tables(track.length)
-    return Problem(
-        track=track, vehicle=veh, M=M, C=C, K=K, mdiag=mdiag, F0=F0, ndof=n, bw=bw, Ch=Ch,
+    prob = Problem(
+        track=track, vehicle=veh, M=M, C=C, K=K, mdiag=mdiag, F0=F_grav.copy(), ndof=n, bw=bw, Ch=Ch,
         speed=params.run.speed, x0=params.run.start_bay * params.track.spacing,
         t_end=(params.run.end_bay - params.run.start_bay) * params.track.spacing / params.run.speed,
         wheel_dofs=veh.wheel_dofs + track.ndof, wheel_rail=veh.wheel_rail.astype(np.int64),
         wheel_off=veh.wheel_offset.astype(float), rail_w=track.rail_w.astype(np.int64),
         rail_t=track.rail_theta.astype(np.int64), nst=track.rail_w.shape[1],
-        spacing=track.spacing, dxs=dxs, dzs=dzs, doff=doff, body_q=np.asarray(body_q, float),
-        defect=defect,
+        spacing=track.spacing, dxs=dxs, dzs=dzs, doff=doff, body_q=np.zeros(2),
+        defect=defect, F_grav=F_grav,
     )
+    if body_q is None:
+        qs = static_body_position(prob, params.vehicle)
+        body_q = np.array([params.run.body_height_factor * qs[0], qs[1] + params.run.body_roll])
+    set_body(prob, body_q)
+    return prob
+
+
+def set_body(prob: Problem, body_q: np.ndarray) -> None:
+    """Freeze the body at ``body_q = [bounce, roll]`` [m, rad]: updates the constant load ``F0``."""
+    prob.body_q = np.asarray(body_q, float).copy()
+    prob.F0 = _load_with_body(prob, prob.body_q)
+
+
+def _load_with_body(prob: Problem, q: np.ndarray) -> np.ndarray:
+    F0 = prob.F_grav.copy()
+    F0[prob.track.ndof:] -= prob.vehicle.K_body @ q
+    return F0
 
 
 def _wheel_x(prob: Problem, t: float) -> np.ndarray:
@@ -144,46 +159,53 @@ def _defect_at(prob: Problem, x: np.ndarray) -> np.ndarray:
 
 def _static_newton(K: sp.spmatrix, F0: np.ndarray, B: sp.spmatrix, r: np.ndarray, Ch: float,
                    P_guess: float) -> tuple[np.ndarray, np.ndarray]:
-    """Solve ``K u + B^T F(B u + r) = F0`` by Newton from a linearised-contact start."""
+    """Solve ``K u + B^T F(B u + r) = F0`` by Newton (sparse LU), from a linearised-contact start.
+
+    ``K`` alone may be singular (the wheelsets hang on the contact): every Newton matrix
+    ``K + B^T diag(dF/dalpha) B`` is not, as long as the wheels are in contact.
+    """
+    from scipy.sparse.linalg import splu
+
     P = max(P_guess, 1.0)
     k = linear_stiffness(P, Ch)
     a_s = Ch * P ** (2.0 / 3.0)
-    Kd = K.toarray()
-    Bd = B.toarray()
-    A = Kd + k * Bd.T @ Bd
-    u = la.solve(A, F0 - Bd.T @ (np.full(4, P - k * a_s) + k * r), assume_a="sym")
-    for _ in range(100):
-        alpha = Bd @ u + r
-        ap = np.maximum(alpha, 0.0)
-        F = (ap / Ch) ** 1.5
-        dF = np.where(alpha > 0, 1.5 * np.sqrt(ap) / Ch**1.5, 0.0)
-        R = Kd @ u + Bd.T @ F - F0
-        J = Kd + Bd.T @ (dF[:, None] * Bd)
-        du = la.solve(J, -R)
-        # damped step keeps a wheel from jumping deep into lift-off on the first iterations
-        u = u + du
-        if np.max(np.abs(du)) < 1e-14 + 1e-10 * np.max(np.abs(u)):
-            break
-    else:
-        raise ModelError("static equilibrium did not converge (Newton, 100 iterations)")
-    alpha = Bd @ u + r
+    K = sp.csc_matrix(K)
+    Bc = sp.csr_matrix(B)
+    try:
+        u = splu(sp.csc_matrix(K + k * (Bc.T @ Bc))).solve(F0 - Bc.T @ (np.full(4, P - k * a_s) + k * r))
+        for _ in range(100):
+            alpha = Bc @ u + r
+            ap = np.maximum(alpha, 0.0)
+            F = (ap / Ch) ** 1.5
+            dF = np.where(alpha > 0, 1.5 * np.sqrt(ap) / Ch**1.5, 0.0)
+            R = K @ u + Bc.T @ F - F0
+            J = sp.csc_matrix(K + Bc.T @ sp.diags(dF) @ Bc)
+            du = splu(J).solve(-R)
+            u = u + du
+            if np.max(np.abs(du)) < 1e-15 + 1e-11 * np.max(np.abs(u)):
+                break
+        else:
+            raise ModelError("static equilibrium did not converge (Newton, 100 iterations)")
+    except RuntimeError as err:  # singular factor: a wheel has lost contact
+        raise ModelError(f"static equilibrium failed: {err} (is every wheel in contact?)") from None
+    alpha = Bc @ u + r
     if np.any(alpha <= 0):
         raise ModelError("static equilibrium: a wheel is not in contact (check loads and defect)")
-    return u, (np.maximum(alpha, 0) / Ch) ** 1.5
+    return u, (alpha / Ch) ** 1.5
 
 
-def static_body_position(params: ModelParams, defect: Defect) -> np.ndarray:
-    """Static ``[bounce, roll]`` of the half body with the body free [m, rad]."""
-    track = assemble_track(params.track)
-    veh = assemble_vehicle(params.vehicle, frozen_body=False)
-    M, C, K = block_system(track, veh)
+def static_body_position(prob: Problem, vehicle: VehicleParams) -> np.ndarray:
+    """Static ``[bounce, roll]`` of the half body with the body free [m, rad] (wheels at ``x0``)."""
+    veh = assemble_vehicle(vehicle, frozen_body=False)
+    track = prob.track
+    _, _, K = block_system(track, veh)
+    M = np.concatenate([track.M.diagonal(), np.diag(veh.M)])
     rot = np.concatenate([track.is_rotation, veh.is_rotation])
-    F0 = np.where(rot, 0.0, -G * M.diagonal())
-    x = params.run.start_bay * params.track.spacing + veh.wheel_offset
+    F0 = np.where(rot, 0.0, -G * M)
+    x = prob.x0 + veh.wheel_offset
     B = contact_matrix(track, veh, x)
-    r = np.array([defect.height(int(veh.wheel_rail[j]), x[j]) for j in range(4)])
-    Ch = hertz_constant(params.contact)
-    u, _ = _static_newton(K, F0, B, r, Ch, params.vehicle.total_mass * G / 4)
+    r = _defect_at(prob, x)
+    u, _ = _static_newton(K, F0, B, r, prob.Ch, vehicle.total_mass * G / 4)
     nb = track.ndof + veh.ndof - 2
     return u[nb:nb + 2].copy()
 
@@ -201,12 +223,15 @@ def quasi_static_velocity(prob: Problem, u0: np.ndarray, h: float = 1e-3) -> np.
 
 
 def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Static displacement ``u`` [m, rad] and wheel forces [N] with the wheels at time ``t``."""
+    """Static displacement ``u`` [m, rad] and wheel forces [N] with the wheels at time ``t``.
+
+    References
+    ----------
+    Williams (1994), section 3.6.2 (initial conditions; here replaced by equilibrium).
+    """
     x = _wheel_x(prob, t)
     B = contact_matrix(prob.track, prob.vehicle, x)
-    r = _defect_at(prob, x)
-    P = float(-np.sum(prob.F0)) / 4.0
-    return _static_newton(prob.K, prob.F0, B, r, prob.Ch, P)
+    return _static_newton(prob.K, prob.F0, B, _defect_at(prob, x), prob.Ch, float(-np.sum(prob.F0)) / 4.0)
 
 
 # ---------------------------------------------------------------------------------------------
