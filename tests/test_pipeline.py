@@ -417,13 +417,58 @@ def test_thesis_damping_reproduces_table_4_5_4_6(tmp_path):
     these decrements is 24 %" (4.11.5), printed as a whole percent, so within +-0.5."""
     import polars as pl
 
-    p = _copy_repo_pipeline(tmp_path, "thesis")
-    spec = parse_pipeline(p)
-    ids = [s.id for s in spec.stages if s.stage == "damping"]
+    thesis = parse_pipeline(REPO / "pipelines" / "thesis.toml")
+    (damping,) = [s for s in thesis.stages if s.stage == "damping"]  # the thesis's own settings
+    p = tmp_path / "damping.toml"
+    p.write_text(f'[pipeline]\nroot = "{REPO.as_posix()}"\noutput = "{(tmp_path / "reports").as_posix()}"\n'
+                 f'[[stages]]\nstage = "damping"\ncatalog = "{damping.params["catalog"]}"\n')
     r = run_pipeline(p, executor="serial")
-    assert r.status(ids[0]) == "ran", r.stage(ids[0]).reason
+    assert r.status("damping") == "ran", r.stage("damping").reason
     df = pl.read_parquet(tmp_path / "reports" / "damping.parquet")
     assert sorted(df["run"].to_list()) == [67, 76]
     assert abs(df["thesis_decrement_percent"].mean() - 24.0) < 0.5
     # the standard damping ratio from the same peaks is far lower (natural log, zeta formula)
     assert (df["damping_percent_of_critical"] < 10).all()
+
+
+def test_quick_signal_chain_matches_library_and_table_4_2(tmp_path):
+    """ingest -> calibrate -> process through the pipeline gives exactly the library's numbers,
+    and the tone factor reproduces Table 4.2 (run 85) within the 0.2 % of issue 2."""
+    import polars as pl
+
+    from trackaccel.catalog import load_table
+    from trackaccel.io import read
+    from trackaccel.signal.calibrate import calibrate
+    from trackaccel.signal.integrate import displacement
+
+    p = _copy_repo_pipeline(tmp_path, "quick")
+    r = run_pipeline(p, executor="local", workers=2)
+    assert r.ok, [(s.id, s.reason) for s in r.stages]
+    out = r.spec.out_dir
+    t42 = load_table("calibration", REPO / "raw" / "catalog").filter(pl.col("run") == 85)
+    factor = r.stage("calibrate").values["factor"]
+    assert abs(factor / t42["calibration_factor"][0] - 1) < 2e-3
+    # the same numbers as calling the library directly on the raw files
+    direct = calibrate(read(REPO / "raw/records/R85_tone.txt"), gain=1000.0, accelerometer_factor=0.9987)
+    assert factor == direct.calibration_factor
+    res = displacement(read(REPO / "raw/records/R97Z.txt"), preset="thesis", factor=factor)
+    table = pl.read_parquet(out / "results.parquet")
+    assert table["record"].to_list() == ["R97Z"]
+    assert table["peak_displacement_mm"][0] == res.peak_displacement_mm
+    assert table["peak_down_mm"][0] == res.peak_down_mm
+    assert pl.read_csv(out / "results.csv")["peak_up_mm"][0] == pytest.approx(res.peak_up_mm, rel=1e-12)
+    png = out / "figures" / "R97Z_displacement.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the table carries its provenance: input hashes, parameters, the pipeline
+    import pyarrow.parquet as pq
+
+    meta = json.loads(pq.read_schema(out / "results.parquet").metadata[b"trackaccel"])
+    assert meta["parameters"]["preset"] is None and meta["steps"][0]["name"] == "process"
+    assert [Path(i["path"]).name for i in meta["inputs"]] == ["R97Z.parquet"]
+    # a changed process parameter reruns process only; the store and calibration stay cached
+    text = p.read_text().replace('stage = "process"\nplots = true', 'stage = "process"\nplots = true\nhighpass_hz = 5.0')
+    p.write_text(text)
+    r2 = run_pipeline(p, executor="serial")
+    assert {s.id: s.status for s in r2.stages} == {"ingest": "cached", "calibrate": "cached", "process": "ran", "damping": "cached"}
+    low = displacement(read(REPO / "raw/records/R97Z.txt"), preset="thesis", factor=factor, highpass_hz=5.0)
+    assert pl.read_parquet(out / "results.parquet")["peak_displacement_mm"][0] == low.peak_displacement_mm
