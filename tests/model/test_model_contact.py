@@ -17,7 +17,9 @@ def exact_hertz_approach(P, R_long, R_lat, E, nu):
     """
     A, B = 1 / (2 * R_long), 1 / (2 * R_lat)
     Es = E / (2 * (1 - nu**2))
-    ratio = lambda m: (ellipe(m) / (1 - m) - ellipk(m)) / (ellipk(m) - ellipe(m))
+    def ratio(m):
+        return (ellipe(m) / (1 - m) - ellipk(m)) / (ellipk(m) - ellipe(m))
+
     m = brentq(lambda m: ratio(m) - B / A, 1e-12, 1 - 1e-12)
     lam = A * m / (ellipk(m) - ellipe(m))  # = p0 b / (E* a^2)
     a = (3 * P / (2 * np.pi * lam * Es)) ** (1 / 3)

@@ -3,38 +3,47 @@
 import numpy as np
 import pytest
 
-from trackaccel.model.elements import hermite, hermite_slope, rail_element_stiffness, sleeper_stiffness
+from trackaccel.model.elements import (
+    hermite,
+    hermite_slope,
+    rail_element_stiffness,
+    sleeper_stiffness,
+)
 
 
 def test_beam_element_rigid_modes_and_cantilever():
-    EI, l = 3.19e6, 0.66
-    k = rail_element_stiffness(EI, l)
+    EI, L = 3.19e6, 0.66
+    k = rail_element_stiffness(EI, L)
     assert np.allclose(k, k.T)
     # rigid translation and rotation (w = a + b x, theta = b) carry no force
-    for mode in (np.array([1.0, 0, 1.0, 0]), np.array([0.0, 1.0, l, 1.0])):
+    for mode in (np.array([1.0, 0, 1.0, 0]), np.array([0.0, 1.0, L, 1.0])):
         assert np.allclose(k @ mode, 0.0, atol=1e-6 * np.abs(k).max())
-    # cantilever clamped at node 1, tip load P: w = P l^3 / (3 EI), theta = P l^2 / (2 EI) (exact)
+    # cantilever clamped at node 1, tip load P: w = P L^3 / (3 EI), theta = P L^2 / (2 EI) (exact)
     P = 1e4
     u = np.linalg.solve(k[2:, 2:], np.array([P, 0.0]))
-    assert u[0] == pytest.approx(P * l**3 / (3 * EI), rel=1e-12)
-    assert u[1] == pytest.approx(P * l**2 / (2 * EI), rel=1e-12)
+    assert u[0] == pytest.approx(P * L**3 / (3 * EI), rel=1e-12)
+    assert u[1] == pytest.approx(P * L**2 / (2 * EI), rel=1e-12)
 
 
 def test_hermite_interpolates_cubics_exactly_and_gives_encastre_reactions():
-    l = 0.66
+    L = 0.66
     xi = np.linspace(0, 1, 11)
     c = np.array([0.3, -1.2, 0.7, 2.0])
-    f = lambda x: c[0] + c[1] * x + c[2] * x**2 + c[3] * x**3
-    df = lambda x: c[1] + 2 * c[2] * x + 3 * c[3] * x**2
-    nodal = np.array([f(0), df(0), f(l), df(l)])
-    assert np.allclose(nodal @ hermite(xi, l), f(xi * l))
-    assert np.allclose(nodal @ hermite_slope(xi, l), df(xi * l))
-    # Shigley Table fixed-fixed beam, load F at a from node 1 (b = l - a): reactions
+    def f(x):
+        return c[0] + c[1] * x + c[2] * x**2 + c[3] * x**3
+
+    def df(x):
+        return c[1] + 2 * c[2] * x + 3 * c[3] * x**2
+
+    nodal = np.array([f(0), df(0), f(L), df(L)])
+    assert np.allclose(nodal @ hermite(xi, L), f(xi * L))
+    assert np.allclose(nodal @ hermite_slope(xi, L), df(xi * L))
+    # Shigley Table fixed-fixed beam, load F at a from node 1 (b = L - a): reactions
     F, a = 1.0, 0.25
-    b = l - a
-    shigley = np.array([F * b**2 * (3 * a + b) / l**3, F * a * b**2 / l**2,
-                        F * a**2 * (3 * b + a) / l**3, -F * a**2 * b / l**2])
-    assert np.allclose(F * hermite(a / l, l), shigley)
+    b = L - a
+    shigley = np.array([F * b**2 * (3 * a + b) / L**3, F * a * b**2 / L**2,
+                        F * a**2 * (3 * b + a) / L**3, -F * a**2 * b / L**2])
+    assert np.allclose(F * hermite(a / L, L), shigley)
 
 
 def test_sleeper_element_has_two_rigid_modes_and_table_3_2_entries():

@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from trackaccel.model.defects import make_defect
 from trackaccel.model.energy import ballast_energy
 from trackaccel.model.params import default_params
 from trackaccel.model.simulate import simulate
 from trackaccel.model.solver import build_problem, static_equilibrium
-from trackaccel.model.defects import make_defect
 
 G = 9.81
 

@@ -72,10 +72,9 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
       trackaccel simulate --vehicle aqmh4228 --speed 110 --defect mydip.csv --out run.parquet
       trackaccel simulate --vehicle aqmh4228 --speed 110 --defect site1 --method reference
     """
+    from trackaccel.errors import ParameterError
     from trackaccel.fsutil import atomic_path
     from trackaccel.model.simulate import simulate as run
-
-    from trackaccel.errors import ParameterError
 
     if method not in ("default", "reference"):
         raise ParameterError(f"--method: must be 'default' or 'reference', got {method!r}")

@@ -150,7 +150,9 @@ def assemble_track(track: TrackParams) -> TrackSystem:
         r = np.repeat(d[:, :, None], d.shape[1], axis=2)
         c = np.repeat(d[:, None, :], d.shape[1], axis=1)
         keep = (r >= 0) & (c >= 0)
-        rows.append(r[keep]); cols.append(c[keep]); vals.append(blk[keep])
+        rows.append(r[keep])
+        cols.append(c[keep])
+        vals.append(blk[keep])
 
     for rail in range(2):
         w = np.concatenate([[-1], rail_w[rail], [-1]])
@@ -163,8 +165,12 @@ def assemble_track(track: TrackParams) -> TrackSystem:
         d = np.column_stack([rail_w[rail], seat[:, rail]])
         add_blocks(track.kp * pair, d, krows, kcols, kvals)
         add_blocks(cp * pair, d, crows, ccols, cvals)
-        krows.append(seat[:, rail]); kcols.append(seat[:, rail]); kvals.append(kb[:, rail])
-        crows.append(seat[:, rail]); ccols.append(seat[:, rail]); cvals.append(cb[:, rail])
+        krows.append(seat[:, rail])
+        kcols.append(seat[:, rail])
+        kvals.append(kb[:, rail])
+        crows.append(seat[:, rail])
+        ccols.append(seat[:, rail])
+        cvals.append(cb[:, rail])
 
     K = sp.csr_matrix((np.concatenate(kvals), (np.concatenate(krows), np.concatenate(kcols))), shape=(ndof, ndof))
     C = sp.csr_matrix((np.concatenate(cvals), (np.concatenate(crows), np.concatenate(ccols))), shape=(ndof, ndof))
@@ -361,10 +367,14 @@ def contact_matrix(track: TrackSystem, vehicle: VehicleSystem, wheel_x: np.ndarr
     rows, cols, vals = [], [], []
     for j in range(4):
         dofs, N = contact_rows(track, int(vehicle.wheel_rail[j]), float(wheel_x[j]))
-        for d, w in zip(dofs, N):
+        for d, w in zip(dofs, N, strict=True):
             if d >= 0:
-                rows.append(j); cols.append(int(d)); vals.append(float(w))
-        rows.append(j); cols.append(track.ndof + int(vehicle.wheel_dofs[j])); vals.append(-1.0)
+                rows.append(j)
+                cols.append(int(d))
+                vals.append(float(w))
+        rows.append(j)
+        cols.append(track.ndof + int(vehicle.wheel_dofs[j]))
+        vals.append(-1.0)
     return sp.csr_matrix((vals, (rows, cols)), shape=(4, track.ndof + vehicle.ndof))
 
 

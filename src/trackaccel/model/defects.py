@@ -73,7 +73,9 @@ class Defect:
                 px, pz = np.array([0.0, length]), np.zeros(2)
             else:
                 px, pz = p.x, p.z
-            xs.append(px); zs.append(pz); off.append(off[-1] + len(px))
+            xs.append(px)
+            zs.append(pz)
+            off.append(off[-1] + len(px))
         return np.concatenate(xs).astype(float), np.concatenate(zs).astype(float), np.asarray(off, np.int64)
 
 

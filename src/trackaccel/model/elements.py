@@ -35,13 +35,13 @@ def rail_element_stiffness(EI: float, length: float) -> np.ndarray:
     ----------
     Williams (1994), Table 3.1 (with ``theta = dw/dx``).
     """
-    l = float(length)
-    return (EI / l**3) * np.array(
+    L = float(length)
+    return (EI / L**3) * np.array(
         [
-            [12.0, 6 * l, -12.0, 6 * l],
-            [6 * l, 4 * l * l, -6 * l, 2 * l * l],
-            [-12.0, -6 * l, 12.0, -6 * l],
-            [6 * l, 2 * l * l, -6 * l, 4 * l * l],
+            [12.0, 6 * L, -12.0, 6 * L],
+            [6 * L, 4 * L * L, -6 * L, 2 * L * L],
+            [-12.0, -6 * L, 12.0, -6 * L],
+            [6 * L, 2 * L * L, -6 * L, 4 * L * L],
         ]
     )
 
@@ -51,13 +51,13 @@ def rail_element_consistent_mass(m_per_length: float, length: float) -> np.ndarr
 
     Provided for comparison; the thesis (Table 3.3) and the model use lumped masses.
     """
-    l = float(length)
-    return (m_per_length * l / 420.0) * np.array(
+    L = float(length)
+    return (m_per_length * L / 420.0) * np.array(
         [
-            [156, 22 * l, 54, -13 * l],
-            [22 * l, 4 * l * l, 13 * l, -3 * l * l],
-            [54, 13 * l, 156, -22 * l],
-            [-13 * l, -3 * l * l, -22 * l, 4 * l * l],
+            [156, 22 * L, 54, -13 * L],
+            [22 * L, 4 * L * L, 13 * L, -3 * L * L],
+            [54, 13 * L, 156, -22 * L],
+            [-13 * L, -3 * L * L, -22 * L, 4 * L * L],
         ]
     )
 
@@ -116,23 +116,23 @@ def hermite(xi: float | np.ndarray, length: float) -> np.ndarray:
     """Cubic Hermite shape functions for ``[w1, theta1, w2, theta2]`` at ``xi = x/length``.
 
     They give the rail height between two nodes (section 3.4) and, transposed, the encastre
-    (fixed-fixed) beam reactions to a point load (section 3.6.3): a load ``F`` at ``a = xi*l``,
-    ``b = l - a`` puts ``F b^2 (3a+b)/l^3`` and ``F a b^2/l^2`` on node 1 and ``F a^2 (3b+a)/l^3``,
-    ``-F a^2 b / l^2`` on node 2, which are exactly ``F * hermite(xi, l)``.
+    (fixed-fixed) beam reactions to a point load (section 3.6.3): a load ``F`` at ``a = xi*L``,
+    ``b = L - a`` puts ``F b^2 (3a+b)/L^3`` and ``F a b^2/L^2`` on node 1 and ``F a^2 (3b+a)/L^3``,
+    ``-F a^2 b / L^2`` on node 2, which are exactly ``F * hermite(xi, L)``.
 
     Returns
     -------
     ndarray (4,) or (4, len(xi)) [-, m, -, m]
     """
     x = np.asarray(xi, dtype=float)
-    l = float(length)
+    L = float(length)
     return np.array(
-        [1 - 3 * x**2 + 2 * x**3, l * (x - 2 * x**2 + x**3), 3 * x**2 - 2 * x**3, l * (-(x**2) + x**3)]
+        [1 - 3 * x**2 + 2 * x**3, L * (x - 2 * x**2 + x**3), 3 * x**2 - 2 * x**3, L * (-(x**2) + x**3)]
     )
 
 
 def hermite_slope(xi: float | np.ndarray, length: float) -> np.ndarray:
     """d/dx of :func:`hermite` [1/m, -, 1/m, -]."""
     x = np.asarray(xi, dtype=float)
-    l = float(length)
-    return np.array([(-6 * x + 6 * x**2) / l, 1 - 4 * x + 3 * x**2, (6 * x - 6 * x**2) / l, -2 * x + 3 * x**2])
+    L = float(length)
+    return np.array([(-6 * x + 6 * x**2) / L, 1 - 4 * x + 3 * x**2, (6 * x - 6 * x**2) / L, -2 * x + 3 * x**2])

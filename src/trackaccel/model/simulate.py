@@ -20,7 +20,14 @@ from trackaccel.model.defects import Defect, make_defect
 from trackaccel.model.energy import _cumtrapz, ballast_energy, energy_balance
 from trackaccel.model.params import ModelParams, to_dict
 from trackaccel.model.result import SimResult
-from trackaccel.model.solver import Problem, Trajectory, build_problem, default_dt, run_newmark, run_reference
+from trackaccel.model.solver import (
+    Problem,
+    Trajectory,
+    build_problem,
+    default_dt,
+    run_newmark,
+    run_reference,
+)
 
 log = logging.getLogger("trackaccel")
 
@@ -138,7 +145,6 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
 
     track = prob.track
     U, V = tr.U, tr.V
-    n = track.rail_w.shape[1]
     rail_w = U[:, track.rail_w]
     rail_v = V[:, track.rail_w]
     rail_th = U[:, track.rail_theta]

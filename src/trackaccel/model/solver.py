@@ -325,16 +325,16 @@ def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
     if e < 0:
         e = 0
     xi = (x - e * spacing) / spacing
-    l = spacing
+    le = spacing
     x2 = xi * xi
     x3 = x2 * xi
     w[0] = 1 - 3 * x2 + 2 * x3
-    w[1] = l * (xi - 2 * x2 + x3)
+    w[1] = le * (xi - 2 * x2 + x3)
     w[2] = 3 * x2 - 2 * x3
-    w[3] = l * (-x2 + x3)
-    dw[0] = (-6 * xi + 6 * x2) / l
+    w[3] = le * (-x2 + x3)
+    dw[0] = (-6 * xi + 6 * x2) / le
     dw[1] = 1 - 4 * xi + 3 * x2
-    dw[2] = (6 * xi - 6 * x2) / l
+    dw[2] = (6 * xi - 6 * x2) / le
     dw[3] = -2 * xi + 3 * x2
     left = e - 1
     right = e
@@ -455,15 +455,15 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
                     if dm >= 0:
                         cm = cmap[dm]
                         wm = wts[m, k]
-                        for l in range(5):
-                            dj = dofs[j, l]
+                        for q in range(5):
+                            dj = dofs[j, q]
                             if dj >= 0:
-                                s += wm * wts[j, l] * Kcc[cm, cmap[dj]]
+                                s += wm * wts[j, q] * Kcc[cm, cmap[dj]]
                 S[m, j] = s
                 S[j, m] = s
         # --- Newton on alpha: alpha - alpha0 + S F(alpha) = 0
         converged = False
-        for it in range(60):
+        for _it in range(60):
             for j in range(4):
                 if alpha[j] > 0:
                     sq = math.sqrt(alpha[j])
@@ -681,10 +681,14 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     alpha_s = B @ u + r
     a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
     nst_store = nsteps // store_every
-    U = np.empty((nst_store + 1, n)); U[0] = u
-    Vs = np.empty((nst_store + 1, n)); Vs[0] = v
-    Fc = np.empty((nsteps + 1, 4)); Fc[0] = Fst
-    Al = np.empty((nsteps + 1, 4)); Al[0] = alpha_s
+    U = np.empty((nst_store + 1, n))
+    U[0] = u
+    Vs = np.empty((nst_store + 1, n))
+    Vs[0] = v
+    Fc = np.empty((nsteps + 1, 4))
+    Fc[0] = Fst
+    Al = np.empty((nsteps + 1, 4))
+    Al[0] = alpha_s
     Sl = np.zeros((nsteps + 1, 4))
     Sl[0] = _contact_py(prob, 0.0, u)[3]
     seats = prob.track.seat.ravel().astype(np.int64)  # order: sleeper i rail A, rail B
@@ -764,7 +768,6 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
     rtol, atol : float
         Tolerances (``atol`` [m and m/s]); the thesis ran ode45 at 1e-5.
     """
-    from scipy.integrate import solve_ivp
 
     n = prob.ndof
     u0, _ = static_equilibrium(prob, 0.0)
@@ -808,7 +811,9 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
                 k += 1
     wall = time.perf_counter() - t0
     U, Vv = Y[:, :n].copy(), Y[:, n:].copy()
-    F = np.zeros((len(t_eval), 4)); A = np.zeros_like(F); S = np.zeros_like(F)
+    F = np.zeros((len(t_eval), 4))
+    A = np.zeros_like(F)
+    S = np.zeros_like(F)
     for i, t in enumerate(t_eval):
         F[i], _, A[i], S[i] = _contact_py(prob, t, U[i])
     return Trajectory(t_eval, U, Vv, F, A, S, steps, int(nfev[0]), 0, wall, f"reference-{method}", None)

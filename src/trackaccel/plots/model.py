@@ -72,7 +72,7 @@ def plot_force_comparison(results: list[Any], labels: list[str], *, wheel: int =
     or defect depth 0, 1/2, 1 as Figure 5.3)."""
     fig = Figure(figsize=(8.0, 4.0), layout="constrained")
     ax = fig.subplots()
-    for res, lab in zip(results, labels):
+    for res, lab in zip(results, labels, strict=True):
         ax.plot(res.wheel_x[:, wheel], res.contact_force[:, wheel] / 1e3, lw=1.0, label=lab)
     ax.set_xlabel("wheel position [m]")
     ax.set_ylabel(f"wheel {wheel + 1} contact force [kN]")
