@@ -93,7 +93,7 @@ def test_combine_equal_weights_is_geometric_mean():
     kb, ci, rule = F.combine_log_kb([a, b])
     assert kb == pytest.approx(math.sqrt(a.kb_n_per_m * b.kb_n_per_m), rel=1e-12)
     assert "equal" in rule
-    assert ci[0] < kb < ci[1]
+    assert ci is None  # no statistical interval from targets without one
 
 
 def test_combine_weights_by_interval_and_birge_inflates():

@@ -17,10 +17,12 @@ stiffness until the value of the displacement agreed with that determined experi
    stiffness interval.
 4. The vehicles are combined by weighted least squares in ``ln kb``: each vehicle's
    ``sigma = (ln kb_hi - ln kb_lo) / (2 * 1.96)`` from its fitted interval, weight
-   ``1 / sigma^2`` (equal weights when an interval is missing). The combined interval is the
-   weighted standard error, inflated by the Birge ratio ``sqrt(chi^2 / (n - 1))`` when the
-   vehicles disagree by more than their intervals allow (never deflated), so a disagreement
-   between locomotive and wagon widens the interval instead of hiding in it.
+   ``1 / sigma^2``. The combined interval is the weighted standard error, inflated by the Birge
+   ratio ``sqrt(chi^2 / (n - 1))`` when the vehicles disagree by more than their intervals allow
+   (never deflated), so a disagreement between locomotive and wagon widens the interval instead
+   of hiding in it. When a target has no interval (Table 4.3's read-off values) the vehicles get
+   equal weights (the geometric mean) and there is no combined interval; the per-vehicle spread
+   is reported instead.
 
 A target that no stiffness in the range can reach is a :class:`~trackaccel.errors.ModelError`
 with one line naming the site, vehicle, target and the range the model spans.
@@ -189,6 +191,8 @@ class FitResult:
             "site": self.site,
             "kb_n_per_m": self.kb_n_per_m,
             "kb_ci95_n_per_m": list(self.kb_ci95_n_per_m) if self.kb_ci95_n_per_m else None,
+            "kb_vehicle_range_n_per_m": [min(v.kb_n_per_m for v in self.vehicles),
+                                         max(v.kb_n_per_m for v in self.vehicles)],
             "target_mm": dict(self.target_mm),
             "model_runs": self.model_runs,
             "wall_time_s": self.wall_time_s,
@@ -401,7 +405,7 @@ def combine_log_kb(fits: Sequence[VehicleFit]) -> tuple[float, tuple[float, floa
     kb : float [N/m]
     ci95 : (float, float) or None [N/m]
         ``exp(mean +- 1.96 * se)``, ``se`` the weighted standard error times the Birge ratio
-        ``max(1, sqrt(chi^2 / (n - 1)))``; None when no vehicle has an interval.
+        ``max(1, sqrt(chi^2 / (n - 1)))``; None unless every vehicle has an interval.
     rule : str
         The rule in words (recorded with the result).
     """
@@ -427,10 +431,9 @@ def combine_log_kb(fits: Sequence[VehicleFit]) -> tuple[float, tuple[float, floa
         rule = "least squares in ln kb, equal weights (geometric mean)"
     mean = float(np.sum(w * x) / np.sum(w))
     if not np.all(np.isfinite(sig)):
-        if len(fits) > 1:
-            s = float(np.std(x, ddof=1) / math.sqrt(len(x)))
-            return math.exp(mean), (math.exp(mean - 1.96 * s), math.exp(mean + 1.96 * s)), rule + "; interval from the spread between vehicles"
-        return math.exp(mean), None, rule
+        # no statistical interval without one per vehicle (e.g. Table 4.3's read-off values); the
+        # spread between the vehicles is reported apart (FitResult.to_dict: kb_vehicle_range_n_per_m)
+        return math.exp(mean), None, rule + "; no interval (a target without one)"
     se = math.sqrt(1.0 / float(np.sum(w)))
     chi2 = float(np.sum(w * (x - mean) ** 2))
     birge = max(1.0, math.sqrt(chi2 / (len(x) - 1)))
