@@ -113,6 +113,11 @@ def test_context_manager_releases_pool():
         assert ex._pool is not None
     assert ex._pool is None
     assert get_executor("serial").map(abs, []) == []
+    # a borrowed view survives being closed by code that closes what it is given
+    with get_executor("local", workers=1) as owner:
+        with get_executor(owner.borrowed()) as view:
+            assert view.map(abs, [-4]) == [4]
+        assert owner._pool is not None and owner.map(abs, [-5]) == [5]
 
 
 @pytest.mark.parametrize(

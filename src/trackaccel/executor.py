@@ -154,8 +154,38 @@ class Executor:
         """A JSON-serialisable description (for provenance)."""
         return {"spec": self.spec, "workers": self.workers}
 
+    def borrowed(self) -> Executor:
+        """A view of this executor whose ``close()`` does nothing.
+
+        For handing a shared executor to code that closes what it is given (``with
+        get_executor(ex) as e: ...``); the owner still closes the real one.
+        """
+        return _Borrowed(self)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(spec={self.spec!r}, workers={self.workers})"
+
+
+class _Borrowed(Executor):
+    """See :meth:`Executor.borrowed`."""
+
+    def __init__(self, inner: Executor) -> None:
+        self._inner = inner
+        self.spec = inner.spec
+        self.workers = inner.workers
+
+    def _map(self, fn, items, desc, return_exceptions):
+        return self._inner._map(fn, items, desc, return_exceptions)
+
+    def describe(self) -> dict[str, Any]:
+        return self._inner.describe()
+
+    def borrowed(self) -> Executor:
+        return self
+
+    @property
+    def client(self):  # Dask users may want the client
+        return getattr(self._inner, "client", None)
 
 
 class SerialExecutor(Executor):

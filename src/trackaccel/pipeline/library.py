@@ -445,3 +445,149 @@ register(
         uses=("calibrate",),
     )
 )
+
+
+# ----------------------------------------------------------------------------------------------
+# stats (thesis 4.10, Table 4.3): site statistics of the peak displacements
+# ----------------------------------------------------------------------------------------------
+_STATS_PARAMS = {
+    "catalog": Param("path", "raw/catalog", "field-test catalog folder (the measured table, Tables 4.1 and 4.3)"),
+    "reference_speed_kmh": Param("float", 110.0, "speed of the estimate [km/h] (Table 4.3: 110)", min=0, max=200),
+    "unit": Param("str", "run", "unit of observation", choices=("run", "bogie", "value")),
+    "plots": Param("bool", True, "write the speed/displacement figures (one per site and class, and a grid)"),
+    "folder": Param("str", "stats", "folder under the output folder"),
+}
+
+
+def _catalog_files(params: dict[str, Any], ctx: StageContext) -> list[Path]:
+    folder = ctx.path(params["catalog"])
+    files = sorted(folder.glob("*.csv"))
+    if not files:
+        from trackaccel.errors import InputError
+
+        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no catalog tables (*.csv) in {folder}")
+    return files
+
+
+def _stats_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
+    from trackaccel import stats as st
+    from trackaccel.catalog import load_catalog
+
+    cat = load_catalog(ctx.path(params["catalog"]))
+    batch = ctx.upstream("batch")
+    if batch is not None:
+        source: Any = ctx.path(batch.values["results"])
+        source_name = f"batch results {batch.values['results']}"
+    else:
+        source, source_name = cat, f"measured table {ctx.rel(cat.file('peak_displacements'))}"
+    result = st.site_statistics(source, reference_speed_kmh=params["reference_speed_kmh"], unit=params["unit"])
+    folder = ctx.output(params["folder"])
+    meta = _stage_meta(ctx, "stats", params, _catalog_files(params, ctx))
+    meta["source"] = source_name
+    files = write_table(result, folder / "site_statistics", meta)
+    values: dict[str, Any] = {"table": ctx.rel(files[0]), "source": source_name, "rows": result.height}
+    if batch is None and params["reference_speed_kmh"] == 110.0:
+        comp = st.compare_with_table_4_3(result, cat)
+        files += write_table(comp, folder / "table_4_3_comparison", meta)
+        values["table_4_3_comparison"] = ctx.rel(files[-2])
+    if params["plots"]:
+        import matplotlib.pyplot as plt
+
+        from trackaccel.cli.stats import _plots
+
+        _plots(folder / "figures", source, cat, result, params["reference_speed_kmh"], params["unit"], None, None)
+        plt.close("all")
+        figs = sorted((folder / "figures").glob("*.png"))
+        files += figs
+        values["figures"] = [ctx.rel(f) for f in figs]
+    values["at_speed_mm"] = {f"site{r['site']} {r['vehicle_class']}": r.get("at_speed_mm") for r in result.iter_rows(named=True)}
+    return StageOutput(files=files, values=values)
+
+
+register(
+    Stage(
+        name="stats",
+        summary="Site statistics: mean, SD, speed regression and the estimate at 110 km/h with a 95 % interval (thesis 4.10, Table 4.3)",
+        params=_STATS_PARAMS,
+        run=_stats_run,
+        uses=("batch",),
+        inputs=_catalog_files,
+    )
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# report: one HTML page and a PDF per site, and the summary index
+# ----------------------------------------------------------------------------------------------
+_REPORT_PARAMS = {
+    "sites": Param("list[int]", [1, 2, 3, 4], "test sites to report", choices=(1, 2, 3, 4)),
+    "catalog": Param("path", "raw/catalog", "field-test catalog folder"),
+    "records": Param("path", "raw/records", "folder of records (tones and runs named R<run>...) shown in the reports"),
+    "stats": Param("bool", True, "include the site statistics"),
+}
+
+
+def _report_inputs(params: dict[str, Any], ctx: StageContext) -> list[Path]:
+    files = _catalog_files(params, ctx)
+    rec = ctx.path(params["records"])
+    if rec.is_dir():
+        files += sorted(p for p in rec.iterdir() if p.is_file())
+    return files
+
+
+def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
+    from trackaccel.catalog import load_catalog
+    from trackaccel.errors import TrackaccelError
+    from trackaccel.report import build_site_report, gather_site_inputs
+
+    cat = load_catalog(ctx.path(params["catalog"]))
+    rec_dir = ctx.path(params["records"])
+    batch = ctx.upstream("batch")
+    fit = ctx.upstream("fit")
+    settle = ctx.upstream("settlement")
+    files: list[Path] = []
+    failures, reports = [], []
+    for site in sorted(set(params["sites"])):
+        key = str(site)
+        try:
+            kw = gather_site_inputs(
+                site, catalog=cat, records=rec_dir if rec_dir.is_dir() else None,
+                batch=ctx.path(batch.values["results"]) if batch is not None else None,
+                fit=ctx.path(fit.values["sites"][key]["json"]) if fit is not None and key in fit.values.get("sites", {}) else None,
+                settlement=ctx.path(settle.values["sites"][key]["json"]) if settle is not None and key in settle.values.get("sites", {}) else None,
+                with_stats=params["stats"],
+            )
+            rep = build_site_report(site, out_dir=ctx.out_dir, params={"pipeline": ctx.rel(ctx.pipeline.path), **params}, **kw)
+        except TrackaccelError as err:
+            failures.append({"item": f"site {site}", "reason": str(err)})
+            continue
+        reports.append(rep)
+        files += [rep.html, rep.pdf]
+        summary = rep.html.parent / "summary.json"
+        if summary.is_file():
+            files.append(summary)
+    if not reports:
+        from trackaccel.errors import InputError
+
+        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no site report could be built "
+                         f"({'; '.join(f['item'] + ': ' + f['reason'] for f in failures)})")
+    files.append(reports[-1].index)
+    return StageOutput(
+        files=files,
+        values={"index": ctx.rel(reports[-1].index),
+                "sites": {str(r.site): {"html": ctx.rel(r.html), "pdf": ctx.rel(r.pdf), "pdf_pages": r.pdf_pages,
+                                        "figures": r.figures} for r in reports}},
+        failures=failures,
+    )
+
+
+register(
+    Stage(
+        name="report",
+        summary="Per-site HTML and PDF reports (calibration, runs, damping, statistics, fit, settlement) and an index",
+        params=_REPORT_PARAMS,
+        run=_report_run,
+        uses=("process", "batch", "stats", "damping", "fit", "settlement"),
+        inputs=_report_inputs,
+    )
+)
