@@ -353,3 +353,16 @@ def test_results_folder_mirrors_the_recordings(recordings, tmp_path):
     assert [p.relative_to(out).as_posix() for p in out.rglob("*.parquet")] == ["site=2/run=96/part.parquet"]
     assert set(pl.read_csv(out / B.CSV_NAME)["run"]) == {96}
     assert set(json.loads((out / B.MANIFEST).read_text())["partitions"]) == {"site=2/run=96"}
+
+
+def test_partition_records_inputs_parameters_and_steps(first, recordings):
+    _, out = first
+    rec_dir, _ = recordings
+    md = B.partition_metadata(out / "site=2" / "run=96" / B.PARTITION_FILE)
+    assert md["sha256"] == file_sha256(rec_dir / "R96.parquet")
+    assert md["truth_sha256"] == file_sha256(rec_dir / "R96.truth.parquet")
+    assert md["calibration"]["sha256"] == file_sha256(rec_dir / "R85_tone.parquet")
+    assert md["method"] == "fft" and md["params"]["highpass_hz"] == 15.0
+    names = [s["name"] for s in md["steps"]]
+    assert names[-2:] == ["scale", "displacement_fft"]
+    assert md["steps"][-2]["params"]["factor"] == pytest.approx(md["calibration"]["factor"])

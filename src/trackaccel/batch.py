@@ -512,6 +512,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
     defaults = METHODS[task.method].defaults
     rows: list[dict[str, Any]] = []
     plots: list[tuple[str, Any, Any, list]] = []
+    steps: list[dict[str, Any]] = []
     factor = float(task.calibration["factor"])
     for win in task.windows:
         s = int(round(float(win["start_s"]) * rec.fs))
@@ -523,6 +524,8 @@ def process_run(task: RunTask) -> dict[str, Any]:
                                **task.params, **ctx)
         except ParameterError as err:
             raise InputError(path, f"window {win['letter']}: {err}") from None
+        if not steps:  # the steps (read, scale, integrate) are the same for every window
+            steps.extend(res.record.history_dicts())
         d = res.record.samples
         a, b = res.peak_region
         a, b = max(a, s), min(b, e)
@@ -567,7 +570,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
             seg_rows.append(row)
         if task.plots_dir:
             plots.append((str(win["letter"]), res, (s, e), seg_rows))
-    _write_partition(task, rows)
+    _write_partition(task, rows, steps)
     if task.plots_dir:
         for letter, res, (s, e), seg_rows in plots:
             _save_window_plot(task, letter, res, (s, e), seg_rows, truth)
@@ -591,7 +594,7 @@ def _schema():
     return pa.schema([(c, types[c]) for c in COLUMNS])
 
 
-def _write_partition(task: RunTask, rows: list[dict[str, Any]]) -> None:
+def _write_partition(task: RunTask, rows: list[dict[str, Any]], steps: list[dict[str, Any]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -600,10 +603,29 @@ def _write_partition(task: RunTask, rows: list[dict[str, Any]]) -> None:
     meta = {"key": task.key, "version": SCHEMA_VERSION, "run": task.run, "site": task.site,
             "input": task.path, "sha256": task.sha256, "calibration": task.calibration,
             "method": task.method, "preset": task.preset, "params": _jsonable(task.params),
-            "truth": task.truth_path, "truth_sha256": task.truth_sha256}
+            "truth": task.truth_path, "truth_sha256": task.truth_sha256,
+            "steps": _jsonable(steps), "trackaccel_version": _version()}
     table = table.replace_schema_metadata({META_KEY: json.dumps(meta, sort_keys=True).encode()})
     with atomic_path(task.partition) as tmp:
         pq.write_table(table, tmp, compression="zstd")
+
+
+def _version() -> str:
+    from trackaccel import __version__
+
+    return str(__version__)
+
+
+def partition_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The provenance a partition carries: key, input and hash, calibration, method, parameters,
+    truth, processing steps (of the first window; the others differ only in the window) and the
+    trackaccel version."""
+    import pyarrow.parquet as pq
+
+    md = pq.read_schema(path).metadata or {}
+    if META_KEY not in md:
+        raise InputError(path, "not a trackaccel batch partition (no trackaccel.batch metadata)")
+    return json.loads(md[META_KEY])
 
 
 def partition_key(path: str | os.PathLike[str]) -> str | None:
@@ -1020,5 +1042,6 @@ def read_results(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str
 __all__ = [
     "COLUMNS", "SCHEMA_VERSION", "BatchResult", "DayCalibration", "Inventory", "RunTask",
     "bogie_times", "calibrate_day", "calibration_params", "discover", "error_quantiles", "partition_key",
+    "partition_metadata",
     "process_run", "read_results", "resolve_method", "run_batch", "window_figure",
 ]
