@@ -79,7 +79,7 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
     if method not in ("default", "reference"):
         raise ParameterError(f"--method: must be 'default' or 'reference', got {method!r}")
     params = build_params(vehicle, speed, kb, defect, direction, params_file)
-    res = run(params, method=method, dt=dt)
+    res = run(params, method=method, dt=dt, progress=method == "reference")
     if out_path:
         res.to_parquet(out_path)
     if plot_path:

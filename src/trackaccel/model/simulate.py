@@ -72,6 +72,7 @@ def simulate(
     rtol: float = 1e-6,
     atol: float = 1e-9,
     energy: bool = True,
+    progress: bool = False,
 ) -> SimResult:
     """Run the vehicle over the track from static equilibrium.
 
@@ -84,7 +85,7 @@ def simulate(
         matrix factorised once and Newton on the contact compressions. ``reference``: scipy
         adaptive Runge-Kutta (``reference_method``, RK45 as the thesis's ode45) at ``rtol``/``atol``.
     dt : float [s], optional
-        Time step of the default scheme (default 3.1e-5 s: 16 steps per period at 2 kHz). For the
+        Time step of the default scheme (default 2e-5 s: 25 steps per period at 2 kHz). For the
         reference, the output grid spacing.
     store_every : int, optional
         Node-history decimation (default: about every 1e-4 s).
@@ -93,6 +94,8 @@ def simulate(
         Reference tolerances (atol in m and m/s).
     energy : bool
         Evaluate the whole-system energy balance.
+    progress : bool
+        Show a progress bar on stderr for the (slow) reference integrator.
 
     Returns
     -------
@@ -130,8 +133,24 @@ def simulate(
         traj = run_newmark(prob, step, store_every=int(store_every), with_dissipation=energy)
     else:
         nt = max(int(round(prob.t_end / step)), 1)
-        traj = run_reference(prob, np.linspace(0.0, prob.t_end, nt + 1), method=reference_method,
-                             rtol=rtol, atol=atol)
+        bar = None
+        on_step = None
+        if progress:
+            import sys
+
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=1000, desc="reference RK", file=sys.stderr, leave=False,
+                       disable=not sys.stderr.isatty())
+
+            def on_step(t: float, t_end: float) -> None:
+                bar.update(int(1000 * t / t_end) - bar.n)
+        try:
+            traj = run_reference(prob, np.linspace(0.0, prob.t_end, nt + 1), method=reference_method,
+                                 rtol=rtol, atol=atol, on_step=on_step)
+        finally:
+            if bar is not None:
+                bar.close()
     res = _make_result(params, prob, traj, defect, reverse, energy)
     wall = time.perf_counter() - t_start
     log.debug("simulate %s: %d steps, %.3f s integration, %.3f s total", traj.method, traj.steps,

@@ -239,37 +239,37 @@ def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.nd
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, fastmath=True)
-def _band_solve(Lf, Lb, inv_d, b, out):
-    """Solve (L L^T) x = b for banded Cholesky L stored row-wise for speed.
+def _band_solve(Lr, Lb, inv_d, b, outp):
+    """Solve (L L^T) x = b for a banded Cholesky factor L; x is ``outp[bw:bw+n]``.
 
-    ``Lf[i, k] = L[i, i-k]`` (forward sweep), ``Lb[i, k] = L[i+k, i]`` (backward sweep), ``k >= 1``;
-    ``inv_d[i] = 1/L[i, i]``.
+    Storage (see :func:`_split_band`): ``Lr[i, m] = L[i, i-bw+m]`` and ``Lb[i, k] = L[i+k+1, i]``,
+    zero outside the matrix; ``outp`` has ``bw`` zeros of padding at both ends so every inner
+    product is a fixed-length, contiguous loop the compiler can vectorise.
     """
-    bw = Lf.shape[1] - 1
+    bw = Lr.shape[1]
     n = b.shape[0]
     for i in range(n):
         s = b[i]
-        k0 = bw if i >= bw else i
-        for k in range(1, k0 + 1):
-            s -= Lf[i, k] * out[i - k]
-        out[i] = s * inv_d[i]
+        for m in range(bw):
+            s -= Lr[i, m] * outp[i + m]
+        outp[i + bw] = s * inv_d[i]
     for i in range(n - 1, -1, -1):
-        s = out[i]
-        k1 = bw if i + bw < n else n - 1 - i
-        for k in range(1, k1 + 1):
-            s -= Lb[i, k] * out[i + k]
-        out[i] = s * inv_d[i]
+        s = outp[i + bw]
+        for k in range(bw):
+            s -= Lb[i, k] * outp[i + bw + 1 + k]
+        outp[i + bw] = s * inv_d[i]
 
 
 def _split_band(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower band factor ``L[k, j] = L_{j+k, j}`` -> row-wise forward/backward arrays, 1/diag."""
     bw = L.shape[0] - 1
     n = L.shape[1]
-    Lf = np.zeros((n, bw + 1))
-    Lb = np.zeros((n, bw + 1))
+    Lr = np.zeros((n, bw))
+    Lb = np.zeros((n, bw))
     for k in range(1, bw + 1):
-        Lf[k:, k] = L[k, : n - k]
-        Lb[: n - k, k] = L[k, : n - k]
-    return Lf, Lb, 1.0 / L[0]
+        Lr[k:, bw - k] = L[k, : n - k]
+        Lb[: n - k, k - 1] = L[k, : n - k]
+    return Lr, Lb, 1.0 / L[0]
 
 
 @njit(cache=True, fastmath=True)
@@ -361,7 +361,9 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
     b = np.empty(n)
     tmp = np.empty(n)
     tmp2 = np.empty(n)
-    u0 = np.empty(n)
+    bwp = Lf.shape[1]
+    outp = np.zeros(n + 2 * bwp)
+    u0 = outp[bwp:bwp + n]
     dofs = np.empty((4, 5), np.int64)
     wts = np.empty((4, 5))
     dws = np.empty((4, 5))
@@ -423,7 +425,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
         _csr_matvec(Cp, Ci, Cd, tmp, tmp2)
         for i in range(n):
             b[i] = F0[i] + mdiag[i] * (c1 * u[i] + c2 * v[i] + a[i]) + tmp2[i]
-        _band_solve(Lf, Lb, inv_d, b, u0)
+        _band_solve(Lf, Lb, inv_d, b, outp)
         # --- contact geometry at t
         for j in range(4):
             x = x0 + V * t + wheel_off[j]
@@ -615,7 +617,7 @@ class Trajectory:
     store_every: int = 1
 
 
-def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 16) -> float:
+def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 25) -> float:
     """Step [s] resolving ``f_max`` (contact / pinned-pinned resonances, 1-2 kHz) with
     ``points_per_period`` steps, rounded so the run has an integer number of steps."""
     dt = 1.0 / (f_max * points_per_period)
@@ -653,7 +655,7 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     ----------
     prob : Problem
     dt : float [s], optional
-        Time step; default :func:`default_dt` (16 steps per period of 2 kHz, about 3.1e-5 s).
+        Time step; default :func:`default_dt` (25 steps per period of 2 kHz, about 2e-5 s).
     tol : float [m]
         Newton tolerance on the contact compression residual.
     store_every : int
@@ -756,7 +758,7 @@ def _contact_py(prob: Problem, t: float, u: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: str = "RK45",
-                  rtol: float = 1e-7, atol: float = 1e-10) -> Trajectory:
+                  rtol: float = 1e-7, atol: float = 1e-10, on_step=None) -> Trajectory:
     """Accurate reference: scipy ``solve_ivp`` on ``y = [u, v]`` from the static equilibrium.
 
     Parameters
@@ -767,6 +769,8 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
     method : {"RK45", "DOP853"}
     rtol, atol : float
         Tolerances (``atol`` [m and m/s]); the thesis ran ode45 at 1e-5.
+    on_step : callable, optional
+        Called as ``on_step(t, t_end)`` after every accepted step (progress display).
     """
 
     n = prob.ndof
@@ -804,6 +808,8 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
         if solver.status == "failed":
             raise ModelError(f"reference integrator failed: {msg}")
         steps += 1
+        if on_step is not None:
+            on_step(solver.t, prob.t_end)
         if k < len(t_eval) and t_eval[k] <= solver.t:
             dense = solver.dense_output()
             while k < len(t_eval) and t_eval[k] <= solver.t:
