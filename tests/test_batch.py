@@ -365,4 +365,5 @@ def test_partition_records_inputs_parameters_and_steps(first, recordings):
     assert md["method"] == "fft" and md["params"]["highpass_hz"] == 15.0
     names = [s["name"] for s in md["steps"]]
     assert names[-2:] == ["scale", "displacement_fft"]
+    assert md["steps"][-1]["params"]["preset"] == "thesis"
     assert md["steps"][-2]["params"]["factor"] == pytest.approx(md["calibration"]["factor"])

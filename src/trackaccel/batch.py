@@ -520,8 +520,8 @@ def process_run(task: RunTask) -> dict[str, Any]:
         owners = str(win["vehicles"]).split("|")
         ctx = _window_context(task, win, owners, defaults)
         try:
-            res = displacement(rec, task.method, factor=factor, window=(s, e), polarity=task.polarity,
-                               **task.params, **ctx)
+            res = displacement(rec, task.method, preset=task.preset, factor=factor, window=(s, e),
+                               polarity=task.polarity, **task.params, **ctx)
         except ParameterError as err:
             raise InputError(path, f"window {win['letter']}: {err}") from None
         if not steps:  # the steps (read, scale, integrate) are the same for every window
