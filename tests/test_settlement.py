@@ -328,3 +328,31 @@ def test_settlement_and_write_files(small_traffic, tmp_path):
     assert float(rows[6]["energy_j"]) == pytest.approx(res.energy_j_per_sleeper[6], rel=1e-5)
     d = json.loads((tmp_path / "out" / "site1-settlement.json").read_text())
     assert d["model_runs"] == 8 and [p["path"] for p in d["provenance"]["inputs"]] == [str(params), str(small_traffic)]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--traffic", "{tmp}/missing.csv"], "missing.csv: traffic table not found"),
+        (["--rate-mm-per-mj", "-1"], "settlement rate"),
+        (["--period-days", "0"], "period_days"),
+        (["--survey", "{tmp}/nosurvey.csv"], "nosurvey.csv: survey table not found"),
+        (["--plot-dir", "{tmp}/afile/sub"], "cannot write the figures"),
+    ],
+)
+def test_cli_settlement_bad_input_one_line(small_traffic, tmp_path, args, needle):
+    from click.testing import CliRunner
+
+    from trackaccel.cli import main
+    from trackaccel.model.params import save_params
+
+    (tmp_path / "afile").write_text("not a folder")
+    params = save_params(short_base(), tmp_path / "p.toml")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    if "--traffic" not in args:
+        args += ["--traffic", str(small_traffic)]
+    r = CliRunner().invoke(main, ["settlement", "--site", "1", "--params", str(params), "--executor", "serial", *args])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not (tmp_path / "afile").is_dir()

@@ -696,6 +696,8 @@ def settlement_study(
     if not cells:
         raise ParameterError("the traffic spectrum has no cells")
     settlement_from_rate(np.zeros(1), rate_mm_per_mj)  # validates the rate
+    if not (math.isfinite(period_days) and period_days > 0):
+        raise ParameterError(f"period_days must be a positive number of days, got {period_days!r}")
     jobs = []
     for c in cells:
         jobs.append(cell_params(params, c, perfect=False))

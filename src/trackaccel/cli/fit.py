@@ -57,7 +57,7 @@ def _text(res: Any) -> str:
               help="Model parameters TOML to start from (track, contact, run extent, defect placement); "
                    "vehicle, speed, defect name and kb are set by the fit. Default: the thesis's model.")
 @click.option("--executor", default="local", show_default=True, metavar="SPEC",
-              help="Where the grid runs go: local, serial, dask-local or dask://HOST:PORT.")
+              help="Where the model runs go (the two vehicles in parallel): local, serial, dask-local or dask://HOST:PORT.")
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="Write the fitted parameters (track with the fitted kb, the site's defect) to TOML "
                    "for `trackaccel simulate --params FILE` and `trackaccel settlement --params FILE`.")

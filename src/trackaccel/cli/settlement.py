@@ -100,9 +100,13 @@ def settlement(site: int, params_file: str | None, traffic_file: str | None, rat
                            period_days=period_days, executor=executor, inputs=inputs)
     figures: list[str] = []
     if plot_dir:
+        from trackaccel.errors import InputError
         from trackaccel.plots.settlement import save_figures
 
-        figures = [str(p) for p in save_figures(res, Path(plot_dir))]
+        try:
+            figures = [str(p) for p in save_figures(res, Path(plot_dir))]
+        except OSError as err:
+            raise InputError(plot_dir, f"cannot write the figures: {err.strerror or err}") from None
     result = res.to_dict()
     result["figures"] = figures
     emit(result, as_json, lambda: _text(res, figures))
