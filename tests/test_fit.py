@@ -293,3 +293,24 @@ def test_vehicle_parallel_fit_equals_serial(synthetic_fit):
     assert par.kb_n_per_m == res.kb_n_per_m
     assert [v.kb_ci95_n_per_m for v in par.vehicles] == [v.kb_ci95_n_per_m for v in res.vehicles]
     assert par.model_runs == res.model_runs
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--kb-range", "200e6:5e6"], "kb range"),
+        (["--kb-range", "5e6"], "--kb-range must be LO:HI"),
+        (["--xtol", "0"], "xtol"),
+        (["--source", "{tmp}/nothere.parquet"], "nothere.parquet: results table not found"),
+        (["--base", "{tmp}/nobase.toml"], "nobase.toml: parameter file not found"),
+        (["--source", "table4.3", "--reference-speed", "100"], "110 km/h only"),
+    ],
+)
+def test_cli_fit_bad_input_one_line(tmp_path, args, needle):
+    from trackaccel.cli import main
+
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    r = CliRunner().invoke(main, ["fit", "--site", "2", "--executor", "serial", *args])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
