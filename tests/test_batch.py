@@ -367,3 +367,37 @@ def test_partition_records_inputs_parameters_and_steps(first, recordings):
     assert names[-2:] == ["scale", "displacement_fft"]
     assert md["steps"][-1]["params"]["preset"] == "thesis"
     assert md["steps"][-2]["params"]["factor"] == pytest.approx(md["calibration"]["factor"])
+
+
+def test_clipped_windows_are_flagged(recordings, tmp_path, caplog):
+    from trackaccel.io import read, write_parquet
+
+    rec_dir, _ = recordings
+    rec = tmp_path / "rec"
+    shutil.copytree(rec_dir, rec)
+    r = read(rec / "R96.parquet")
+    lim = 0.5 * float(np.abs(r.samples).max())
+    x = np.clip(r.samples, -lim, lim)  # a digitiser saturating at half the record's peak
+    write_parquet(dataclasses.replace(r, samples=x), rec / "R96.parquet")
+    with caplog.at_level("WARNING", logger="trackaccel"):
+        _batch(rec, tmp_path / "out")
+    df = B.read_results(tmp_path / "out")
+    flat = B.clipped_mask(x)
+    for row in df.filter(pl.col("run") == 96).iter_rows(named=True):
+        assert row["clipped_samples"] == int(flat[row["start_sample"]:row["end_sample"]].sum())
+    assert df.filter(pl.col("run") == 96)["clipped_samples"].max() > 0
+    assert (df.filter(pl.col("run") == 120)["clipped_samples"] == 0).all()  # the clean record
+    assert any("clipped" in m and "R96.parquet" in m for m in caplog.messages)
+
+
+def test_clipped_mask_counts_only_runs_at_the_extremes():
+    x = np.sin(np.linspace(0, 20 * np.pi, 20000))
+    q = np.round(x * 2047)
+    assert not B.clipped_mask(q).any()  # a clean slow 12-bit sine holds its peak code, unclipped
+    qc = np.round(np.clip(x, -0.9, 0.9) * 2047)  # the same sine saturating at 90 %
+    m = B.clipped_mask(qc)
+    assert m.sum() == int(((qc == qc.max()) | (qc == qc.min())).sum())
+    assert m.sum() > 0.25 * x.size  # arccos(0.9)/pi = 14 % of the time at each limit
+    z = x.copy()
+    z[100:105] = z.max()  # five equal samples at the top: too short to be clipping
+    assert not B.clipped_mask(z).any()

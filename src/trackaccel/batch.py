@@ -63,7 +63,7 @@ from trackaccel.provenance import file_sha256, params_hash
 log = logging.getLogger("trackaccel")
 
 #: Bumped whenever the table's columns or their meaning change (part of every partition key).
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: Parquet schema-metadata key of a partition.
 META_KEY = b"trackaccel.batch"
 #: File names in the output folder.
@@ -84,7 +84,7 @@ COLUMNS = (
     "test", "date", "start_sample", "end_sample", "segment_start", "segment_end",
     "calibration_factor", "calibration_source", "calibration_sha256", "calibration_quality",
     "peak_down_mm", "peak_up_mm", "peak_displacement_mm", "peak_low_mm", "peak_high_mm",
-    "window_peak_mm", "method", "preset", "params_json", "input_file", "input_sha256",
+    "window_peak_mm", "clipped_samples", "method", "preset", "params_json", "input_file", "input_sha256",
     "true_peak_mm", "error_mm", "rel_error", "truth_file",
 )
 
@@ -464,6 +464,50 @@ def _window_context(task: RunTask, win: dict[str, Any], owners: list[str], defau
     return out
 
 
+#: Identical samples in a row at the record's extreme value that mark clipping.
+CLIP_RUN = 8
+
+
+def clipped_mask(x: np.ndarray, min_run: int = CLIP_RUN, excess: float = 4.0) -> np.ndarray:
+    """Samples where the record sits at its maximum or minimum code because it saturated.
+
+    A saturated digitiser returns its limit code again and again: the extreme value is held for
+    ``min_run`` samples or more (8 samples = 0.25 ms at 32 kHz) *and* occurs at least ``excess``
+    times as often as the next value inward. The second test keeps a clean slow signal out: a
+    quantised sine holds its peak code for a few samples too, but only about 1.4 times as often as
+    the code below it (the arcsine distribution), while a clipped one piles everything beyond the
+    limit onto the limit code.
+
+    Parameters
+    ----------
+    x : ndarray [V]
+    min_run : int
+    excess : float
+
+    Returns
+    -------
+    ndarray of bool
+    """
+    x = np.asarray(x)
+    out = np.zeros(x.size, dtype=bool)
+    if x.size == 0:
+        return out
+    for level, inward in ((x.max(), x[x < x.max()]), (x.min(), x[x > x.min()])):
+        at = x == level
+        n_at = int(at.sum())
+        if n_at < min_run or inward.size == 0:
+            continue
+        nxt = inward.max() if level == x.max() else inward.min()
+        if n_at < excess * max(int((x == nxt).sum()), 1):
+            continue
+        edges = np.diff(np.r_[0, at.astype(np.int8), 0])
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        for a, b in zip(starts, stops, strict=True):
+            if b - a >= min_run:
+                out[a:b] = True
+    return out
+
+
 def _read_truth(path: str, n: int) -> np.ndarray:
     from trackaccel.synth.recording import read_truth
 
@@ -510,6 +554,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
                                    f"({rec.n} samples, {rec.n / rec.fs:.3f} s)")
     truth = _read_truth(task.truth_path, rec.n) if task.truth_path else None
     defaults = METHODS[task.method].defaults
+    clipped = clipped_mask(rec.samples)
     rows: list[dict[str, Any]] = []
     plots: list[tuple[str, Any, Any, list]] = []
     steps: list[dict[str, Any]] = []
@@ -530,6 +575,9 @@ def process_run(task: RunTask) -> dict[str, Any]:
         a, b = res.peak_region
         a, b = max(a, s), min(b, e)
         wpk = excursions(d, a, b)
+        n_clip = int(clipped[s:e].sum())
+        if n_clip:
+            log.warning("%s: window %s has %d samples clipped at the digitiser's limits", path, win["letter"], n_clip)
         segs = _segments(win, owners, task.owners, s, e, rec.fs, task.speed_kmh)
         seg_rows = []
         for owner, role, s0, s1 in segs:
@@ -560,6 +608,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
                 "calibration_quality": task.calibration["quality"],
                 "peak_down_mm": 1e3 * ex.down_m, "peak_up_mm": 1e3 * ex.up_m, "peak_displacement_mm": peak,
                 "peak_low_mm": low, "peak_high_mm": high, "window_peak_mm": 1e3 * wpk.peak_m,
+                "clipped_samples": n_clip,
                 "method": task.method, "preset": task.preset,
                 "params_json": json.dumps(_jsonable(task.params), sort_keys=True),
                 "input_file": path, "input_sha256": task.sha256,
@@ -588,6 +637,7 @@ def _schema():
         "segment_start": i64, "segment_end": i64, "calibration_factor": f64, "calibration_source": s,
         "calibration_sha256": s, "calibration_quality": s, "peak_down_mm": f64, "peak_up_mm": f64,
         "peak_displacement_mm": f64, "peak_low_mm": f64, "peak_high_mm": f64, "window_peak_mm": f64,
+        "clipped_samples": i64,
         "method": s, "preset": s, "params_json": s, "input_file": s, "input_sha256": s,
         "true_peak_mm": f64, "error_mm": f64, "rel_error": f64, "truth_file": s,
     }
@@ -1041,7 +1091,7 @@ def read_results(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str
 
 __all__ = [
     "COLUMNS", "SCHEMA_VERSION", "BatchResult", "DayCalibration", "Inventory", "RunTask",
-    "bogie_times", "calibrate_day", "calibration_params", "discover", "error_quantiles", "partition_key",
+    "bogie_times", "calibrate_day", "clipped_mask", "calibration_params", "discover", "error_quantiles", "partition_key",
     "partition_metadata",
     "process_run", "read_results", "resolve_method", "run_batch", "window_figure",
 ]
