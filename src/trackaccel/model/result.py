@@ -157,6 +157,7 @@ class SimResult:
             "peak_sleeper_displacement_mm": self.peak_sleeper_displacement_mm,
             "peak_contact_force_kn": self.peak_contact_force_kn,
             "min_contact_force_kn": self.min_contact_force_kn,
+            "contact_lost": bool(np.min(self.contact_force) <= 0.0),
             "ballast_energy_j": self.ballast_energy.ravel().tolist(),
             "ballast_energy_order": "sleeper 0 rail A, sleeper 0 rail B, sleeper 1 rail A, ...",
             "wall_time_s": self.wall_time_s,
