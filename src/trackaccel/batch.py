@@ -923,11 +923,9 @@ def run_batch(
     # 2. one task per run
     tasks: list[RunTask] = []
     cached: list[dict[str, Any]] = []
-    run_files: dict[int, Path] = {}
     for run, path in sorted(inv.runs.items()):
         info = cat.run(run)
         test, site = int(info["test"]), int(info["site"])
-        run_files[run] = path
         part = out / f"site={site}" / f"run={run}" / PARTITION_FILE
         day = days.get(test)
         if not isinstance(day, DayCalibration):
