@@ -401,3 +401,13 @@ def test_clipped_mask_counts_only_runs_at_the_extremes():
     z = x.copy()
     z[100:105] = z.max()  # five equal samples at the top: too short to be clipping
     assert not B.clipped_mask(z).any()
+
+
+def test_process_pool_gives_the_serial_numbers(first, recordings, tmp_path):
+    rec_dir, _ = recordings
+    _, out_serial = first
+    res = _batch(rec_dir, tmp_path / "out", executor="local")
+    assert res.executor == "local" and res.processed == 2
+    a = B.read_results(out_serial).drop("input_file", "truth_file", "calibration_source")
+    b = B.read_results(tmp_path / "out").drop("input_file", "truth_file", "calibration_source")
+    assert a.equals(b)  # same pure function, same numbers, bit for bit
