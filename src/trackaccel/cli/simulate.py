@@ -54,7 +54,7 @@ def build_params(vehicle: str | None, speed: float | None, kb: float | None, def
               help="Write contact force and sleeper displacement against position (PNG/PDF/SVG).")
 @click.option("--method", default="default", show_default=True, metavar="default|reference",
               help="default: compiled Newmark (fast); reference: scipy RK45 (slow, accurate).")
-@click.option("--dt", type=float, default=None, help="Time step [s] (default 3.1e-5).")
+@click.option("--dt", type=float, default=None, help="Time step [s] (default 2e-5; use 1e-5 when a wheel lifts off).")
 @json_option
 def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_path, method, dt, as_json) -> None:
     """Run half a vehicle over the two-rail track model from static equilibrium.
