@@ -139,6 +139,12 @@ def test_table_schema_and_partitioning(first, recordings):
     assert np.allclose(csv["peak_displacement_mm"], table["peak_displacement_mm"], rtol=1e-12)
     man = json.loads((out / B.MANIFEST).read_text())
     assert set(man["partitions"]) == {"site=2/run=96", "site=4/run=120"}
+    # dataset readers take the folder as it is (the manifest, CSV and calibrations are skipped)
+    import pyarrow.dataset as ds
+
+    part = ds.partitioning(pa.schema([("site", pa.int64()), ("run", pa.int64())]), flavor="hive")
+    t = ds.dataset(out, format="parquet", partitioning=part).to_table()
+    assert t.num_rows == 6 and set(t.column("run").to_pylist()) == {96, 120}
 
 
 def test_calibration_factor_from_tone_matches_truth(first, recordings):

@@ -67,10 +67,10 @@ SCHEMA_VERSION = 2
 #: Parquet schema-metadata key of a partition.
 META_KEY = b"trackaccel.batch"
 #: File names in the output folder.
-MANIFEST = "manifest.json"
-CSV_NAME = "results.csv"
+MANIFEST = "_manifest.json"
+CSV_NAME = "_results.csv"
 PARTITION_FILE = "part.parquet"
-CALIBRATION_DIR = "calibrations"
+CALIBRATION_DIR = "_calibrations"
 #: Suffixes of recordings (as :mod:`trackaccel.io` reads them).
 RECORD_SUFFIXES = (".txt", ".dat", ".asc", ".csv", ".tsv", ".mat", ".parquet", ".pq")
 #: Default accelerometer factor (Table 4.2, every day) when the catalog has none for the day.
@@ -839,8 +839,8 @@ def run_batch(
     catalog : path, optional
         Catalog folder (default ``raw/catalog``, see :func:`trackaccel.catalog.load_catalog`).
     out : path
-        Results folder: ``site=N/run=M/part.parquet``, ``manifest.json``, ``results.csv``,
-        ``calibrations/test=N.json``.
+        Results folder: ``site=N/run=M/part.parquet``, ``_manifest.json``, ``_results.csv``,
+        ``_calibrations/test=N.json``.
     method, preset : str, optional
         Integration method or preset (not both); default the registry's default preset.
     params : dict, optional
@@ -852,7 +852,7 @@ def run_batch(
     plots : path, optional
         Folder for one displacement figure per window (``site=N/R<run><letter>.png``).
     csv : bool
-        Write the flat CSV copy ``results.csv``.
+        Write the flat CSV copy ``_results.csv``.
     polarity : {1, -1}
         Sign applied to the acceleration (1: sensitive axis up, as the synthetic recordings).
     gain, accelerometer_factor : float, optional
@@ -1043,7 +1043,7 @@ def _count_rows(parts: Iterable[str]) -> int:
 
 
 def _write_csv(out: Path, parts: list[str], changed: bool) -> tuple[int, Path | None]:
-    """Concatenate the partitions into ``results.csv`` (only if something changed or it is missing)."""
+    """Concatenate the partitions into ``_results.csv`` (only if something changed or it is missing)."""
     import polars as pl
 
     path = out / CSV_NAME

@@ -33,7 +33,7 @@ def _text(res) -> str:
 @click.option("--catalog", "catalog_dir", default=None, type=click.Path(path_type=Path),
               help="Catalog folder (default raw/catalog, or $TRACKACCEL_CATALOG).")
 @click.option("--out", "out_dir", default="results", show_default=True, type=click.Path(path_type=Path),
-              help="Results folder: site=N/run=M/part.parquet, results.csv, manifest.json.")
+              help="Results folder: site=N/run=M/part.parquet, _results.csv, _manifest.json.")
 @click.option("--method", default=None, metavar="NAME",
               help="Integration method of the registry (fft, time, quiet, ...). Default: the default preset's.")
 @click.option("--preset", default=None, metavar="NAME",
@@ -55,7 +55,7 @@ def batch(recordings_dir, catalog_dir, out_dir, method, preset, executor, force,
     R<run>.truth.parquet (then the table has the true peak and the error).
 
     The table is Parquet partitioned by site and run (OUT/site=N/run=M/part.parquet, one row per
-    vehicle of each window) with a flat copy OUT/results.csv; `trackaccel stats OUT` reads it.
+    vehicle of each window) with a flat copy OUT/_results.csv; `trackaccel stats OUT` reads it.
     A rerun recomputes only runs whose recording, tone, method/parameters or catalog rows
     changed; a killed batch leaves only complete partitions and the next run completes the rest.
     A bad file (missing tone, corrupt recording, window outside the record) is reported and
