@@ -49,7 +49,7 @@ def main() -> None:
         r = simulate(p, energy=False)
         total = time.perf_counter() - t0
         if total < best_total:
-            best_total, best_int, fast = total, r.wall_time_s, r
+            best_total, best_int, fast = total, r.integration_s, r
     t0 = time.perf_counter()
     ref = simulate(p, method="reference", rtol=a.ref_rtol, atol=a.ref_atol, energy=False)
     ref_total = time.perf_counter() - t0
@@ -64,7 +64,7 @@ def main() -> None:
                     "peak_sleeper_displacement_mm": fast.peak_sleeper_displacement_mm,
                     "min_contact_force_kn": fast.min_contact_force_kn},
         "reference": {"method": ref.method, "rtol": a.ref_rtol, "atol": a.ref_atol, "wall_time_s": ref_total,
-                      "integration_s": ref.wall_time_s, "steps": ref.steps, "rhs_evals": ref.rhs_evals,
+                      "integration_s": ref.integration_s, "steps": ref.steps, "rhs_evals": ref.rhs_evals,
                       "peak_contact_force_kn": ref.peak_contact_force_kn,
                       "peak_sleeper_displacement_mm": ref.peak_sleeper_displacement_mm,
                       "min_contact_force_kn": ref.min_contact_force_kn},

@@ -70,6 +70,9 @@ class SimResult:
     energy : EnergyBalance or None
     steps, rhs_evals, newton_iters : int
     wall_time_s : float [s]
+        Whole :func:`simulate` call (assembly, static start, integration, outputs).
+    integration_s : float [s]
+        Static start + time integration only.
     dt : float or None [s]
     defect_x : float or None [m]
         Position of the defect's deepest point (track frame), if there is a defect.
@@ -101,6 +104,7 @@ class SimResult:
     defect_x: float | None
     defect_rail: int
     provenance: dict[str, Any] = field(default_factory=dict)
+    integration_s: float = 0.0
 
     # -- summary numbers -----------------------------------------------------------------------
     @property
@@ -161,6 +165,7 @@ class SimResult:
             "ballast_energy_j": self.ballast_energy.ravel().tolist(),
             "ballast_energy_order": "sleeper 0 rail A, sleeper 0 rail B, sleeper 1 rail A, ...",
             "wall_time_s": self.wall_time_s,
+            "integration_s": self.integration_s,
             "steps": self.steps,
             "rhs_evals": self.rhs_evals,
             "method": self.method,

@@ -152,13 +152,13 @@ def simulate(
             if bar is not None:
                 bar.close()
     res = _make_result(params, prob, traj, defect, reverse, energy)
+    res = dataclasses.replace(res, wall_time_s=time.perf_counter() - t_start, integration_s=traj.wall_time_s)
     if np.min(res.contact_force) <= 0.0:
         log.warning("a wheel lost contact (%s, %g km/h, defect %s): impact peaks depend on the step; "
                     "check them with dt=%.3g s", params.vehicle.name, params.run.speed_kmh,
                     params.defect.name, step / 2)
-    wall = time.perf_counter() - t_start
     log.debug("simulate %s: %d steps, %.3f s integration, %.3f s total", traj.method, traj.steps,
-              traj.wall_time_s, wall)
+              traj.wall_time_s, res.wall_time_s)
     return res
 
 
