@@ -45,6 +45,9 @@ VEHICLES: dict[str, tuple[str, float | None, float, float]] = {
 }
 SPEEDS_KMH: tuple[float, ...] = (60, 70, 80, 90, 100, 110, 120, 130)
 SITES: tuple[int, ...] = (1, 2, 3, 4)
+#: The model fit is given the bogie passing times off by this much [s] (about 0.6 m at 110 km/h),
+#: as a window cut by eye would give them; it has to find them itself within ``search_s``.
+GUESS_OFFSET_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,7 @@ class Case:
     bogie_times_s: tuple[float, float]  # bogie centres from the window start [s]
     true_peak_mm: float
     chain: ChainParams
+    all_bogie_times_s: tuple[float, ...] = ()  # every bogie centre from the record start [s]
 
     @property
     def bogies(self) -> tuple[BogieSpec, BogieSpec]:
@@ -122,7 +126,7 @@ def make_case(site: int, vehicle: str, speed_kmh: float, seed: int, *, noise: st
     tb = (times[-3] - centres[-2], times[-2] - centres[-2])
     return Case(site=site, vehicle=vehicle, speed_kmh=float(speed_kmh), seed=int(seed), acc=acc_meas,
                 truth=disp, window=(w0, w1), bogie_times_s=tb, true_peak_mm=float(-seg.min() * 1e3),
-                chain=ch)
+                chain=ch, all_bogie_times_s=tuple(times))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -154,18 +158,27 @@ def _presets() -> dict[str, Any]:
     return PRESETS
 
 
-def _model_fit(perturb_kb: float = 1.0, zeta_b: float | None = None, source: str = "beam") -> Callable[[Case], float]:
+def _model_fit(perturb_kb: float = 1.0, zeta_b: float | None = None, source: str = "beam",
+               whole_record: bool = True) -> Callable[[Case], float]:
+    """The model fit. ``whole_record``: one ballast stiffness for the whole record (every bogie
+    of the train passes the same sleeper), load scales per bogie; else the window alone."""
     from trackaccel.signal.methods_extra import model_fit_displacement
     from trackaccel.signal.peaks import excursions
 
     def run(case: Case) -> float:
         grid = tuple(k * perturb_kb for k in (12e6, 17e6, 24e6, 35e6, 50e6, 70e6))
         w0, w1 = case.window
-        disp, info = model_fit_displacement(case.acc, FS, window=case.window, bogies=case.bogies,
-                                            speed_kmh=case.speed_kmh, site=case.site, kb_grid=grid,
-                                            zeta_b=zeta_b, t_guess_s=case.bogie_times_s,
-                                            rolloff_hz=case.chain.rolloff_hz,
-                                            rolloff_order=case.chain.rolloff_order, source=source)
+        common = dict(speed_kmh=case.speed_kmh, site=case.site, kb_grid=grid, zeta_b=zeta_b,
+                      rolloff_hz=case.chain.rolloff_hz, rolloff_order=case.chain.rolloff_order, source=source)
+        if whole_record:
+            spec = case.bogies[0]
+            times = tuple(t + GUESS_OFFSET_S for t in case.all_bogie_times_s)
+            disp, _ = model_fit_displacement(case.acc, FS, window=(0, case.acc.size),
+                                             bogies=(spec,) * len(times), t_guess_s=times, **common)
+        else:
+            disp, _ = model_fit_displacement(case.acc, FS, window=case.window, bogies=case.bogies,
+                                             t_guess_s=tuple(t + GUESS_OFFSET_S for t in case.bogie_times_s),
+                                             **common)
         return excursions(disp, w0, w1).down_m * 1e3
 
     return run
@@ -181,6 +194,7 @@ def study_methods() -> dict[str, Callable[[Case], float]]:
         "fft-inverse": _registry_method("fft-inverse"),
         "quiet (no roll-off correction)": _registry_method("quiet", rolloff_hz=0.0),
         "quiet": _registry_method("quiet"),
+        "model-fit (window alone)": _model_fit(whole_record=False),
         "model-fit": _model_fit(),
         "model-fit, kb grid x0.7, damping 0.12": _model_fit(perturb_kb=0.7, zeta_b=0.12),
     }
@@ -255,3 +269,48 @@ def peak_interval(peak_mm: float, q_lo: float, q_hi: float) -> tuple[float, floa
     if not (-1 < q_lo <= q_hi):
         raise ParameterError(f"need -1 < q_lo <= q_hi, got {q_lo}, {q_hi}")
     return peak_mm / (1 + q_hi), peak_mm / (1 + q_lo)
+
+
+# ----------------------------------------------------------------------------------------------
+# noise floor
+# ----------------------------------------------------------------------------------------------
+
+
+def noise_floor(method: str, window_s: float, *, noise: str = "realistic", seeds: Iterable[int] = range(8),
+                **params: Any) -> dict[str, float]:
+    """The displacement a method makes of the chain's noise alone (no train): the noise-limited error.
+
+    A record of ``window_s + 2`` s of silence through the chain; the method runs on a section of
+    ``window_s`` seconds after the first second (the roll-off settled). Returns the RMS over the
+    section and the mean largest downward excursion [mm], over the seeds.
+
+    Parameters
+    ----------
+    method : str
+        A preset or method name of the registry (``thesis``, ``quiet``, ``fft-low`` ...).
+    window_s : float [s]
+        Section length (the study's windows: 0.5-1.1 s).
+    noise : {"realistic", "low", "none"}
+    seeds : iterable of int
+    **params
+        Method parameter overrides.
+    """
+    import trackaccel.signal.methods_extra  # noqa: F401
+    from trackaccel.signal.integrate import METHODS, PRESETS, resolve_params
+    from trackaccel.signal.peaks import excursions
+
+    mname, _, p = resolve_params(None, method, **params) if method in PRESETS else resolve_params(method, None, **params)
+    ch = chain_preset(noise)
+    n = int((window_s + 2) * FS)
+    w = (int(FS), int(FS) + int(window_s * FS))
+    rms, down = [], []
+    for sd in seeds:
+        out = measure(np.zeros(n), ch, np.random.SeedSequence([int(sd), 4242]))
+        acc = (out.volts - np.median(out.volts[: int(0.3 * FS)])) * ch.true_factor
+        disp, info = METHODS[mname].func(acc, FS, window=w, **p)
+        f0, f1 = info.get("flat", w)
+        f0, f1 = max(f0, w[0]), min(f1, w[1])
+        rms.append(float(np.sqrt(np.mean(disp[f0:f1] ** 2))))
+        down.append(excursions(disp, f0, f1).down_m)
+    return {"method": method, "window_s": window_s, "noise": noise, "rms_mm": 1e3 * float(np.sqrt(np.mean(np.square(rms)))),
+            "mean_down_mm": 1e3 * float(np.mean(down))}

@@ -239,6 +239,8 @@ def model_fit_displacement(
     rolloff_order: int = 2,
     t_guess_s: tuple[float, ...] = (),
     search_s: float = 0.08,
+    load_prior: float = 0.15,
+    kb_prior: tuple[float, float] = (30e6, 2.0),
     source: str = "beam",
     keep_stages: bool = False,
 ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -274,7 +276,16 @@ def model_fit_displacement(
     t_guess_s : tuple of float [s], optional
         Guessed passing time of each bogie centre from the section start.
     search_s : float [s]
-        Half-width of the passing-time search.
+        Half-width of the search for a common shift of the guessed times; each bogie is then
+        refined within a quarter of it.
+    load_prior : float [-]
+        Relative uncertainty of the bogies' loads (the consist's axle loads): the load scales
+        are pulled towards 1 with weight (noise variance / load_prior^2), which keeps a noisy
+        window from trading a soft track against a light load. 0 = free scales.
+    kb_prior : (float, float) [N/m, -]
+        Log-normal prior on the ballast stiffness: median and factor of one standard deviation
+        (30 MN/m, x/÷ 2: the range of ballast/formation stiffness per rail seat in the
+        literature the thesis reviews, and its own 17-43 MN/m). A factor <= 1 turns it off.
     source : {"beam", "model"}
         Simulator of the templates.
 
@@ -297,20 +308,32 @@ def model_fit_displacement(
     lo, hi = band_hz
     if not 0 < lo < hi < fs / 2:
         raise ParameterError(f"band_hz must satisfy 0 < low < high < fs/2, got {band_hz!r}")
-    y = _bandpass(acc - acc[start:stop].mean(), fs, lo, hi)[start:stop]
+    # the fit runs on the band-passed signals decimated to ~32 samples per cycle of the band's top
+    dec = max(1, int(fs // (32 * hi)))
+    y = _bandpass(acc - acc[start:stop].mean(), fs, lo, hi)[start:stop][::dec]
+    md = y.size
     if not t_guess_s:
         t_guess_s = tuple((i + 0.5) * m / fs / len(specs) for i in range(len(specs)))
     if len(t_guess_s) != len(specs):
         raise ParameterError("t_guess_s needs one time per bogie")
     hp = sps.butter(rolloff_order, rolloff_hz, btype="highpass", fs=fs, output="sos") if rolloff_hz > 0 else None
 
-    def place(full: np.ndarray, first: int) -> np.ndarray:
-        """``full`` (a template) with its first sample at section index ``first``, cut to the section."""
-        out = np.zeros(m)
-        j0, j1 = max(first, 0), min(first + full.size, m)
+    def place(full: np.ndarray, first: int, size: int) -> np.ndarray:
+        """``full`` (a template) with its first sample at section index ``first``, cut to ``size``."""
+        out = np.zeros(size)
+        j0, j1 = max(first, 0), min(first + full.size, size)
         if j1 > j0:
             out[j0:j1] = full[j0 - first:j1 - first]
         return out
+
+    lam = [0.0, 0.0]  # weights of the load and stiffness priors, set from the noise once (below)
+
+    def solve(A):
+        """Load scales: least squares, pulled towards 1 (the consist's axle loads) by the prior."""
+        if lam[0] == 0:
+            return np.linalg.lstsq(A, y, rcond=None)[0]
+        G = A.T @ A + lam[0] * np.eye(A.shape[1])
+        return np.linalg.solve(G, A.T @ y + lam[0] * np.ones(A.shape[1]))
 
     def fit_for_kb(kb):
         temps = []
@@ -321,26 +344,47 @@ def model_fit_displacement(
             a_t = np.r_[np.zeros(pad), a_t, np.zeros(pad)]
             if hp is not None:
                 a_t = sps.sosfilt(hp, a_t)
-            temps.append((_bandpass(a_t, fs, lo, hi), int(round(r.t[0] * fs)) - pad,
-                          -np.asarray(r.disp), int(round(r.t[0] * fs))))
-        ks = [int(round(tg * fs)) for tg in t_guess_s]
-        s = np.ones(len(specs))
-        for _sweep in range(3):  # coordinate descent: align each bogie to what the others leave
+            i_r0 = int(round(r.t[0] * fs)) - pad  # template sample 0 relative to the bogie centre
+            ph = (-i_r0) % dec  # keep the decimated template on the section's decimated grid
+            a_b = _bandpass(a_t, fs, lo, hi)[ph::dec]
+            temps.append((a_b, (i_r0 + ph) // dec, -np.asarray(r.disp), int(round(r.t[0] * fs))))
+        ks = [int(round(tg * fs / dec)) for tg in t_guess_s]
+        # 1) one common shift of all the bogies (the guesses share the window's error) ...
+        A0 = [place(t[0], k + t[1], md) for t, k in zip(temps, ks)]
+        tot = np.sum(A0, axis=0)
+        c = sps.correlate(y, tot, mode="full", method="fft")
+        lags = np.arange(-(md - 1), md)
+        ok = np.abs(lags * dec / fs) <= search_s
+        shift = int(lags[ok][np.argmax(c[ok])])
+        ks = [k + shift for k in ks]
+        A = np.column_stack([place(t[0], k + t[1], md) for t, k in zip(temps, ks)])
+        s = solve(A)
+        # 2) ... then each bogie within a quarter of the search, against what the others leave
+        for _sweep in range(2):
             for b, (a_b, i_r0, _, _) in enumerate(temps):
-                others = sum(s[j] * place(temps[j][0], ks[j] + temps[j][1]) for j in range(len(specs)) if j != b)
-                resid = y - others if len(specs) > 1 else y
-                c = sps.correlate(resid, a_b, mode="full", method="fft")
-                lags = np.arange(-(a_b.size - 1), m)  # section index of the template's first sample
-                centre = lags - i_r0
-                ok = np.abs(centre / fs - t_guess_s[b]) <= search_s
+                others = sum((s[j] * place(temps[j][0], ks[j] + temps[j][1], md)
+                              for j in range(len(specs)) if j != b), np.zeros(md))
+                c = sps.correlate(y - others, a_b, mode="full", method="fft")
+                centre = np.arange(-(a_b.size - 1), md) - i_r0
+                ok = np.abs((centre - ks[b]) * dec / fs) <= search_s / 4
                 if ok.any():
                     ks[b] = int(centre[ok][np.argmax(c[ok])])
-            A = np.column_stack([place(t[0], k + t[1]) for t, k in zip(temps, ks)])
-            s, *_ = np.linalg.lstsq(A, y, rcond=None)
-        res = float(np.sqrt(np.mean((y - A @ s) ** 2)))
-        D = np.column_stack([place(t[2], k + t[3]) for t, k in zip(temps, ks)])
-        return res, s, [k / fs for k in ks], D
+            A = np.column_stack([place(t[0], k + t[1], md) for t, k in zip(temps, ks)])
+            s = solve(A)
+        pen = lam[0] * np.sum((s - 1) ** 2)
+        if lam[1]:
+            pen += lam[1] * (math.log(kb / kb_prior[0]) / math.log(kb_prior[1])) ** 2
+        res = float(np.sqrt((np.sum((y - A @ s) ** 2) + pen) / md))
+        D = np.column_stack([place(t[2], k * dec + t[3], m) for t, k in zip(temps, ks)])
+        return res, s, [k * dec / fs for k in ks], D
 
+    if load_prior > 0 or kb_prior[1] > 1:
+        # noise variance of the band from an unconstrained fit at the middle of the grid, per
+        # independent sample of the band (2 (hi - lo) T of them: the decimated samples are not)
+        r0 = fit_for_kb(kb_grid[len(kb_grid) // 2])[0]
+        var = r0**2 * md / max(1.0, 2 * (hi - lo) * m / fs)
+        lam[0] = var / load_prior**2 if load_prior > 0 else 0.0
+        lam[1] = var if kb_prior[1] > 1 else 0.0
     results = [fit_for_kb(kb) for kb in kb_grid]
     res = np.array([r[0] for r in results])
     i = int(np.argmin(res))

@@ -176,13 +176,17 @@ def _beam_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: 
         F += P * tr["spacing"] * beta / 2 * _eta(beta * x)
     m, k = tr["m"], tr["kb"]
     c = 2 * tr["zeta_b"] * math.sqrt(k * m)
-    sysd = sps.cont2discrete((np.array([[0.0, 1.0], [-k / m, -c / m]]), np.array([[0.0], [1.0 / m]]),
-                              np.eye(2), np.zeros((2, 1))), 1.0 / fs, method="foh")
-    Ad, Bd, Cd, Dd, _ = sysd
-    # start from the static state under the first force sample (the bogie is far away: ~0)
-    x0 = np.array([F[0] / k, 0.0])
-    _, y, _ = sps.dlsim((Ad, Bd, Cd, Dd, 1.0 / fs), F[:, None], x0=x0)
-    disp, vel = y[:, 0], y[:, 1]
+    # the sleeper oscillator, discretised exactly for a piecewise-linear force (first-order hold),
+    # run as two recursive filters from rest (the bogie starts far away: F[0] is ~1e-6 of its peak)
+    A = np.array([[0.0, 1.0], [-k / m, -c / m]])
+    Bm = np.array([[0.0], [1.0 / m]])
+    out = []
+    for C in (np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])):
+        Ad, Bd, Cd, Dd, _ = sps.cont2discrete((A, Bm, C, np.zeros((1, 1))), 1.0 / fs, method="foh")
+        num, den = sps.ss2tf(Ad, Bd, Cd, Dd)
+        out.append(sps.lfilter(num[0], den, F - F[0]))
+    disp = out[0] + F[0] / k
+    vel = out[1]
     acc = (F - c * vel - k * disp) / m
     disp = disp - disp[0]
     info = {"source": "beam", "preset": spec.preset, "axle_load_t": float(veh.axle_load_t),

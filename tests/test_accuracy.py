@@ -1,0 +1,159 @@
+"""Displacement methods against analytic and synthetic truth (trackaccel.signal.methods_extra,
+trackaccel.accuracy). Few, short windows: the full study is `trackaccel accuracy` (docs/accuracy.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import signal as sps
+
+import trackaccel.signal.methods_extra as mx
+from trackaccel import accuracy as acc_mod
+from trackaccel.errors import ParameterError
+
+FS = 32000.0
+
+
+def _pulse(n_s: float = 0.8, sigma: float = 0.05, amp: float = 1.5e-3, pre_s: float = 1.0):
+    """A one-sided downward Gaussian pulse d(t) = -amp exp(-t^2 / 2 sigma^2) and its exact
+    second derivative, centred in a section of n_s seconds that follows pre_s seconds of rest."""
+    n = int((pre_s + n_s) * FS)
+    t = np.arange(n) / FS - (pre_s + n_s / 2)
+    g = np.exp(-(t**2) / (2 * sigma**2))
+    d = -amp * g
+    a = -amp * g * (t**2 / sigma**4 - 1 / sigma**2)
+    return d, a, (int(pre_s * FS), n)
+
+
+def test_quiet_integration_recovers_analytic_pulse():
+    d, a, win = _pulse()
+    disp, info = mx.quiet_integrate(a, FS, window=win, rolloff_hz=0.0)
+    w0, w1 = win
+    # the pulse is 8 sigma from the quiet ends (exp(-32) ~ 1e-14): only the trapezoid rule's
+    # O(dt^2) error remains, far below 1e-4 of the peak
+    assert np.max(np.abs(disp[w0:w1] - d[w0:w1])) < 1e-4 * 1.5e-3
+    assert info["flat"] == (w0 + int(0.03 * FS), w1 - int(0.03 * FS))
+
+
+def test_quiet_integration_undoes_the_sensor_rolloff():
+    d, a, win = _pulse()
+    w0, w1 = win
+    sos = sps.butter(2, 1.0, btype="highpass", fs=FS, output="sos")
+    measured = sps.sosfilt(sos, a)  # the charge amplifier's 1 Hz roll-off, acting from rest
+    undone, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=1.0, rolloff_order=2)
+    kept, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=0.0)
+    peak = 1.5e-3
+    # exact inverse: the roll-off's start state is a polynomial removed by the fit (0.1 %)
+    assert abs(-undone[w0:w1].min() - peak) < 1e-3 * peak
+    # left in, the roll-off distorts the one-sided pulse by more than 2 % even after the fit
+    assert abs(-kept[w0:w1].min() - peak) > 0.02 * peak
+
+
+def test_fft_inverse_undoes_rolloff_on_band_limited_signal():
+    # a Hann-windowed 3 Hz burst: inside the band the regularised inverse restores |H|^-1
+    n = int(4 * FS)
+    t = np.arange(n) / FS
+    w = np.where((t > 1) & (t < 3), np.sin(np.pi * (t - 1) / 2) ** 2, 0.0)
+    d = 1e-3 * w * np.sin(2 * np.pi * 3 * t)
+    a = np.gradient(np.gradient(d, 1 / FS), 1 / FS)
+    sos = sps.butter(2, 1.0, btype="highpass", fs=FS, output="sos")
+    disp, _ = mx.fft_inverse_integrate(sps.sosfilt(sos, a), FS, pad=64000, reg=1e-3, highpass_hz=0.3)
+    sl = slice(int(1.5 * FS), int(2.5 * FS))
+    # 3 Hz is 10x the 0.3 Hz high-pass (gain 1 - 1e-8) and |H(3 Hz)| = 0.994 >> reg: 1 %
+    assert np.max(np.abs(disp[sl] - d[sl])) < 0.01 * 1e-3
+
+
+def test_methods_are_registered_with_presets():
+    from trackaccel.signal.integrate import METHODS, PRESETS, resolve_params
+
+    for name in ("quiet", "fft-inverse", "model-fit"):
+        assert name in METHODS
+    m, p, params = resolve_params(preset="quiet")
+    assert m == "quiet" and params["rolloff_hz"] == 1.0
+    with pytest.raises(ParameterError):
+        mx.quiet_integrate(np.zeros(100), FS, quiet_s=0.01)  # stretches do not fit
+    assert "thesis" in PRESETS and PRESETS["thesis"]["highpass_hz"] == 15.0
+
+
+@pytest.fixture(scope="module")
+def cases():
+    # three windows: site 1 GM at 100 km/h, site 2 AQMH 4228 at 80 km/h, site 4 AQMH 4247 at 120
+    return [acc_mod.make_case(1, "gm", 100, 1), acc_mod.make_case(2, "aqmh4228", 80, 2),
+            acc_mod.make_case(4, "aqmh4247", 120, 3)]
+
+
+def test_thesis_preset_keeps_about_a_fifth(cases):
+    run = acc_mod.study_methods()["thesis (fft, 15 Hz)"]
+    kept = np.array([run(c) / c.true_peak_mm for c in cases])
+    # the 15 Hz high-pass removes the quasi-static deflection: the study finds 5-35 % kept
+    # (docs/accuracy.md); each window must lose more than half and keep something
+    assert np.all((kept > 0.03) & (kept < 0.5)), kept
+    assert 0.1 < kept.mean() < 0.35
+
+
+def test_default_method_within_bound_and_interval_covers(cases):
+    name = acc_mod.DEFAULT_METHOD
+    run = acc_mod.study_methods()[name]
+    q_lo, q_hi = acc_mod.ERROR_QUANTILES[name]
+    for c in cases:
+        est = run(c)
+        rel = (est - c.true_peak_mm) / c.true_peak_mm
+        # the bound stated in docs/accuracy.md for a single window (97.5 % quantile of |error|)
+        assert abs(rel) < acc_mod.DEFAULT_WINDOW_BOUND, (c.site, c.vehicle, c.speed_kmh, rel)
+        lo, hi = acc_mod.peak_interval(est, q_lo, q_hi)
+        assert lo <= c.true_peak_mm <= hi
+
+
+def test_model_fit_inverse_crime_and_perturbed_model():
+    c = acc_mod.make_case(3, "aqmh4228", 110, 4, noise="low")
+    disp, info = mx.model_fit_displacement(
+        c.acc, FS, window=c.window, bogies=c.bogies, speed_kmh=110, site=3,
+        t_guess_s=tuple(t + 0.02 for t in c.bogie_times_s))
+    est = -disp[c.window[0]:c.window[1]].min() * 1e3
+    # same model as the truth, low noise: the peak within 3 % and kb (43 MN/m) within 15 %
+    assert est == pytest.approx(c.true_peak_mm, rel=0.03)
+    assert info["kb_fit_n_per_m"] == pytest.approx(43e6, rel=0.15)
+    # the true times are found from guesses 20 ms off (within one 2 ms step of the decimated fit)
+    assert np.allclose(info["t_fit_s"], c.bogie_times_s, atol=2.5e-3)
+    # a model with half the ballast damping: the error grows but stays below 15 %
+    d2, _ = mx.model_fit_displacement(c.acc, FS, window=c.window, bogies=c.bogies, speed_kmh=110,
+                                      site=3, zeta_b=0.12, t_guess_s=c.bogie_times_s)
+    est2 = -d2[c.window[0]:c.window[1]].min() * 1e3
+    assert abs(est2 / c.true_peak_mm - 1) < 0.15
+
+
+def test_peak_interval_and_summary():
+    lo, hi = acc_mod.peak_interval(2.0, -0.1, 0.25)
+    assert (lo, hi) == (pytest.approx(1.6), pytest.approx(2.0 / 0.9))
+    with pytest.raises(ParameterError):
+        acc_mod.peak_interval(1.0, 0.2, 0.1)
+    rows = [{"method": "m", "rel_error": e} for e in (-0.1, 0.0, 0.1, 0.2)]
+    s = acc_mod.summarise(rows)[0]
+    assert s["bias"] == pytest.approx(0.05) and s["mare"] == pytest.approx(0.1)
+    assert s["spread"] == pytest.approx(np.std([-0.1, 0, 0.1, 0.2], ddof=1))
+
+
+def test_accuracy_and_synth_commands(tmp_path):
+    from click.testing import CliRunner
+
+    from trackaccel.cli import main
+
+    r = CliRunner().invoke(main, ["accuracy", "--speeds", "100", "--sites", "3", "--vehicles", "aqmh4228",
+                                  "--out", str(tmp_path / "acc"), "--json"])
+    assert r.exit_code == 0, r.output
+    import json
+
+    out = json.loads(r.output)
+    names = [s["method"] for s in out["summary"]]
+    assert "thesis (fft, 15 Hz)" in names and acc_mod.DEFAULT_METHOD in names
+    assert (tmp_path / "acc" / "accuracy.parquet").is_file()
+    bad = CliRunner().invoke(main, ["synth", "--run", "99", "--out", str(tmp_path / "s")])
+    assert bad.exit_code == 2 and "run 99" in bad.output and "Traceback" not in bad.output
+    ok = CliRunner().invoke(main, ["synth", "--tones", "--out", str(tmp_path / "s"), "--json"])
+    assert ok.exit_code == 0, ok.output
+    files = json.loads(ok.output)["files"]
+    assert {f["run"] for f in files} == {67, 85, 112, 157}
+    assert not any(p.name.endswith(".part") for p in (tmp_path / "s").iterdir())
