@@ -342,15 +342,11 @@ def test_missing_pipeline_and_missing_inputs_fail_before_running(tmp_path):
 
 
 def test_known_but_unavailable_stage_says_so(tmp_path):
-    from trackaccel.pipeline import KNOWN_STAGES, default_registry
-
-    missing = [s for s in KNOWN_STAGES if s not in default_registry()]
-    if not missing:
-        pytest.skip("every known stage is available")
+    """A stage name of the format that the registry does not provide is named as such."""
     p = tmp_path / "p.toml"
-    p.write_text(f'[[stages]]\nstage = "{missing[0]}"\n')
-    with pytest.raises(SpecError, match=f"stage '{missing[0]}' is not available in this version"):
-        parse_pipeline(p)
+    p.write_text('[[stages]]\nstage = "settlement"\n')
+    with pytest.raises(SpecError, match="stage 'settlement' is not available in this version of trackaccel .available: count, read"):
+        parse_pipeline(p, make_registry())
 
 
 # ----------------------------------------------------------------------------------------------
@@ -472,3 +468,35 @@ def test_quick_signal_chain_matches_library_and_table_4_2(tmp_path):
     assert {s.id: s.status for s in r2.stages} == {"ingest": "cached", "calibrate": "cached", "process": "ran", "damping": "cached"}
     low = displacement(read(REPO / "raw/records/R97Z.txt"), preset="thesis", factor=factor, highpass_hz=5.0)
     assert pl.read_parquet(out / "results.parquet")["peak_displacement_mm"][0] == low.peak_displacement_mm
+
+
+def test_docs_list_every_stage_and_key():
+    """docs/pipelines.md documents every registered stage and every one of its keys."""
+    from trackaccel.pipeline import default_registry
+
+    doc = (REPO / "docs" / "pipelines.md").read_text()
+    for name, st in default_registry().items():
+        head = f"### `{name}`"
+        assert head in doc, name
+        section = doc.split(head, 1)[1].split("\n### ", 1)[0]
+        for key in st.params:
+            assert f"| `{key}` |" in section, (name, key)
+
+
+def test_batch_stage_reports_bad_recording_and_goes_on(tmp_path):
+    """A corrupt recording is a per-item failure of the batch stage, not a stage failure."""
+    rec = tmp_path / "recordings"
+    rec.mkdir()
+    shutil.copy(REPO / "raw" / "records" / "R85_tone.txt", rec / "R85_tone.txt")
+    (rec / "R97.txt").write_text("0.0 0.1\n0.00003125 zero\n")
+    p = tmp_path / "b.toml"
+    p.write_text(f'[pipeline]\nroot = "{REPO.as_posix()}"\noutput = "{(tmp_path / "out").as_posix()}"\n'
+                 f'[[stages]]\nstage = "batch"\nrecordings = "{rec.as_posix()}"\n')
+    r = run_pipeline(p, executor="serial")
+    assert r.status("batch") == "ran", r.stage("batch").reason
+    fails = r.stage("batch").failures
+    assert len(fails) == 1 and fails[0]["item"].endswith("R97.txt") and "R97.txt" in fails[0]["reason"]
+    assert r.stage("batch").values["rows"] == 0
+    manifest = Path(r.stage("batch").values["manifest"])  # outside the root: an absolute path
+    assert manifest.is_file() and manifest.is_relative_to(tmp_path / "out" / "batch")
+    assert run_pipeline(p, executor="serial").status("batch") == "cached"

@@ -205,7 +205,7 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
             continue
         where = f"{where} '{name}'"
         if name not in reg:
-            if name in KNOWN_STAGES and registry is None:
+            if name in KNOWN_STAGES:
                 problems.append(
                     f"{where}: stage '{name}' is not available in this version of trackaccel "
                     f"(available: {_fmt_allowed(reg)})"
