@@ -184,6 +184,7 @@ class FitResult:
     thesis_kb_n_per_m: float | None
     parameters: dict[str, Any] = field(default_factory=dict)
     params: Any = None
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the keys of ``trackaccel fit --json``)."""
@@ -214,6 +215,7 @@ class FitResult:
                 for v in self.vehicles
             ],
             "parameters": dict(self.parameters),
+            "provenance": dict(self.provenance),
         }
 
 
@@ -648,6 +650,18 @@ def _peak_job(job: tuple[Any, float]) -> float:
     return peak_displacement_mm(params.replace(track__kb=float(kb)))
 
 
+def _target_files(source: str, catalog: str | None) -> list[Any]:
+    """The files the targets were read from (for provenance)."""
+    from trackaccel.catalog import resolve_catalog_path
+
+    folder = resolve_catalog_path(catalog) if catalog else resolve_catalog_path()
+    if source == "measured":
+        return [folder / "peak_displacements.csv"]
+    if source == "table4.3":
+        return [folder / "site_displacements_110.csv"]
+    return [source]
+
+
 def _vehicle_peak(params: Any, job: Callable[[tuple[Any, float]], float], label: str) -> CachedPeak:
     def batch(kbs: list[float]) -> list[float]:
         return [job((params, k)) for k in kbs]
@@ -793,6 +807,28 @@ def fit_site(
         base = ModelParams()
     fitted = base.replace(track__kb=kb, defect__name=SITE_DEFECTS[site])
     runs = sum(f.model_runs for f in fits)
+    parameters = {
+        "site": site,
+        "defect": SITE_DEFECTS[site],
+        "vehicles": list(vehicles),
+        "source": "explicit targets" if explicit else source,
+        "targets": [{"vehicle": t.vehicle, "mm": t.mm, "ci95_mm": list(t.ci95_mm) if t.ci95_mm else None,
+                     "n": t.n, "source": t.source} for t in targets],
+        "reference_speed_kmh": reference_speed_kmh,
+        "kb_range_n_per_m": [lo, hi],
+        "xtol_ln_kb": xtol,
+        "n_grid": n_grid,
+        "root_finder": "scipy.optimize.brentq on ln(kb) inside the bracketing grid cell",
+        "executor": ex_desc,
+    }
+    from trackaccel.model.params import to_dict as params_to_dict
+    from trackaccel.provenance import provenance
+
+    prov = provenance(
+        inputs=[] if explicit else _target_files(source, catalog),
+        params={"fit": parameters, "base_model": params_to_dict(base)},
+        steps=[{"name": "fit_kb", "model_runs": runs, "vehicles": [f.vehicle for f in fits]}],
+    )
     return FitResult(
         site=site,
         kb_n_per_m=kb,
@@ -803,21 +839,9 @@ def fit_site(
         wall_time_s=time.perf_counter() - t0,
         combine_rule=rule,
         thesis_kb_n_per_m=THESIS_KB_N_PER_M.get(site),
-        parameters={
-            "site": site,
-            "defect": SITE_DEFECTS[site],
-            "vehicles": list(vehicles),
-            "source": "explicit targets" if explicit else source,
-            "targets": [{"vehicle": t.vehicle, "mm": t.mm, "ci95_mm": list(t.ci95_mm) if t.ci95_mm else None,
-                         "n": t.n, "source": t.source} for t in targets],
-            "reference_speed_kmh": reference_speed_kmh,
-            "kb_range_n_per_m": [lo, hi],
-            "xtol_ln_kb": xtol,
-            "n_grid": n_grid,
-            "root_finder": "scipy.optimize.brentq on ln(kb) inside the bracketing grid cell",
-            "executor": ex_desc,
-        },
+        parameters=parameters,
         params=fitted,
+        provenance=prov,
     )
 
 
@@ -857,7 +881,8 @@ def write_fit_toml(result: FitResult, path: Any) -> Any:
         fit_table["kb_ci95_n_per_m"] = list(result.kb_ci95_n_per_m)
     if result.thesis_kb_n_per_m:
         fit_table["thesis_kb_n_per_m"] = result.thesis_kb_n_per_m
-    prov = provenance(params=_drop_none(result.parameters), steps=[{"name": "fit_kb", "model_runs": result.model_runs}])
+    prov = result.provenance or provenance(params=_drop_none(result.parameters),
+                                            steps=[{"name": "fit_kb", "model_runs": result.model_runs}])
     return save_params(result.params, path, extra={"fit": _drop_none(fit_table), "provenance": _drop_none(prov)})
 
 
