@@ -137,3 +137,26 @@ def test_bad_spec_is_a_parameter_error(spec, workers, match):
 def test_unreachable_scheduler_is_one_line_error():
     with pytest.raises(ParameterError, match="cannot connect"):
         DaskExecutor("tcp://127.0.0.1:9", timeout="1s")
+
+
+def test_model_sweep_same_numbers_on_every_executor(dask_threads):
+    """A ballast-stiffness sweep through the track model (the fit's job function): bit-identical
+    peaks from serial, the local pool and Dask, and the physics of a beam on elastic foundation:
+    a stiffer ballast deflects less, with a log-log slope near the Winkler beam's -3/4
+    (w0 = P beta / 2k, beta ~ k^(1/4)). The bogie's second axle adds less as k grows (steeper),
+    the pads in series soften the dependence (shallower), and -1 is the limit of a load spread
+    over a fixed length, so the slope must lie in (-1, -0.6)."""
+    from trackaccel.fit import peak_displacement_mm, site_params
+
+    kbs = (20e6, 40e6, 80e6)
+    items = [site_params(3, "aqmh4228", 110.0, kb) for kb in kbs]  # site 3: no weld dip
+    outs = []
+    for ex in _all_executors(dask_threads):
+        outs.append(ex.map(peak_displacement_mm, items, desc="kb sweep"))
+        if ex is not dask_threads:
+            ex.close()
+    assert outs[0] == outs[1] == outs[2]
+    w = np.array(outs[0])
+    assert np.all(np.diff(w) < 0)
+    slopes = np.diff(np.log(w)) / np.diff(np.log(kbs))
+    assert np.all((slopes > -1.0) & (slopes < -0.6)), slopes
