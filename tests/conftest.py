@@ -8,7 +8,7 @@ import pytest
 matplotlib.use("Agg")
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+# The field tables are copied into raw/catalog (see raw/catalog/PROVENANCE.md); tests use that copy.
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from trackaccel.errors import ParameterError, QualityError
 from trackaccel.record import ChannelMeta, Record
 from trackaccel.signal import damping as dm
 
-from .conftest import REPO, SHARED
+from .conftest import REPO
 
 FS = 4000.0  # [Hz] enough for an 80 Hz ring (50 samples a cycle); keeps the tests fast
 F_D = 80.0  # [Hz] damped frequency, inside the 50-200 Hz of the thesis's Figures 4.29/4.30
@@ -74,7 +74,7 @@ def test_equivalent_damping_constant_thesis_42_kNs_per_m():
 # Tables 4.5 and 4.6: the thesis convention from the printed peak voltages
 # ---------------------------------------------------------------------------------------------
 def _peak_rows():
-    path = SHARED / "data" / "field" / "damping_peaks.csv"
+    path = REPO / "raw" / "catalog" / "damping_peaks.csv"
     if not path.exists():
         path = REPO / "raw" / "catalog" / "damping_peaks.csv"
     with open(path, newline="", encoding="utf-8") as fh:

@@ -13,12 +13,12 @@ from trackaccel.errors import InputError, ParameterError, QualityError
 from trackaccel.record import Record
 from trackaccel.signal.calibrate import CalibrationResult, calibrate, factor_from_peaks
 
-SHARED = Path(__file__).resolve().parents[3] / "shared"
+CATALOG = Path(__file__).resolve().parents[2] / "raw" / "catalog"
 FS = 32000.0
 
 
 def table_4_2():
-    with open(SHARED / "data" / "field" / "calibration.csv", newline="") as fh:
+    with open(CATALOG / "calibration.csv", newline="") as fh:
         return {int(r["run"]): r for r in csv.DictReader(fh)}
 
 
