@@ -356,3 +356,24 @@ def test_cli_settlement_bad_input_one_line(small_traffic, tmp_path, args, needle
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not (tmp_path / "afile").is_dir()
+
+
+def test_site_params_fitted_on_the_fly_when_no_file():
+    from trackaccel.fit import fit_site
+
+    base = short_base("none")
+    kw = dict(vehicles=("aqmh4228",), source="table4.3", base_params=base, n_grid=3)
+    params, inputs = S.load_site_params(4, None, executor="serial", **kw)
+    assert inputs == []
+    assert params.defect.name == "site4"  # the site's own defect
+    assert params.track.kb == fit_site(4, executor="serial", **kw).kb_n_per_m
+
+
+def test_params_file_without_defect_gets_the_sites(tmp_path):
+    p = tmp_path / "partial.toml"
+    p.write_text("[track]\nkb = 25e6\nn_sleepers = 13\n")
+    params, inputs = S.load_site_params(2, p)
+    assert params.defect.name == "site2" and params.track.kb == 25e6 and inputs == [str(p)]
+    q = tmp_path / "own.toml"
+    q.write_text('[track]\nkb = 25e6\n[defect]\nname = "site1"\n')
+    assert S.load_site_params(2, q)[0].defect.name == "site1"  # an explicit defect is kept
