@@ -103,9 +103,10 @@ def test_energy_balance_closes(base, damped):
     else:
         assert e.dissipated[-1] > 50.0  # about 150 J into all dampers over the run
     # trapezoidal (Newmark) treatment of the moving Hertz contact: O(dt^2) balance error, measured
-    # 2e-3 (damped) and 4e-4 (undamped) of the largest energy term at the default step
-    assert e.relative_residual() < 3e-3
-    assert e2.relative_residual() < e.relative_residual() / 2
+    # 8e-4 (damped) and 3e-4 (undamped) of the largest energy term at the default 2e-5 s step,
+    # falling 4x and 3.3x per halving
+    assert e.relative_residual() < 1.5e-3
+    assert e2.relative_residual() < e.relative_residual() / 2.5
 
 
 def test_ballast_energy_is_trengs_trapezoid(site1_run):
