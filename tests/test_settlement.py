@@ -371,7 +371,7 @@ def test_site_params_fitted_on_the_fly_when_no_file():
 
 def test_params_file_without_defect_gets_the_sites(tmp_path):
     p = tmp_path / "partial.toml"
-    p.write_text("[track]\nkb = 25e6\nn_sleepers = 13\n")
+    p.write_text("[track]\nkb = 25e6\n")
     params, inputs = S.load_site_params(2, p)
     assert params.defect.name == "site2" and params.track.kb == 25e6 and inputs == [str(p)]
     q = tmp_path / "own.toml"
