@@ -83,21 +83,23 @@ def settlement(site: int, params_file: str | None, traffic_file: str | None, rat
     sleeper_offsets says where the defect is), differential_settlement_mm_per_sleeper,
     energy_perfect_j_per_sleeper, cells (per-bogie energies), model_runs, wall_time_s.
     """
+    from trackaccel.executor import get_executor
     from trackaccel.settlement import load_site_params, read_survey, read_traffic, settlement_study
 
-    params, inputs = load_site_params(site, params_file, executor=executor)
-    if traffic_file is None:
-        from trackaccel.catalog import resolve_catalog_path
+    with get_executor(executor) as ex:  # one pool for the on-the-fly fit and the sweep
+        params, inputs = load_site_params(site, params_file, executor=ex)
+        if traffic_file is None:
+            from trackaccel.catalog import resolve_catalog_path
 
-        traffic_file = str(resolve_catalog_path() / "traffic_spectrum.csv")
-    cells = read_traffic(traffic_file)
-    inputs.append(traffic_file)
-    survey = None
-    if survey_file is not None:
-        survey = read_survey(survey_file)
-        inputs.append(survey_file)
-    res = settlement_study(params, cells, site=site, rate_mm_per_mj=rate, survey=survey,
-                           period_days=period_days, executor=executor, inputs=inputs)
+            traffic_file = str(resolve_catalog_path() / "traffic_spectrum.csv")
+        cells = read_traffic(traffic_file)
+        inputs.append(traffic_file)
+        survey = None
+        if survey_file is not None:
+            survey = read_survey(survey_file)
+            inputs.append(survey_file)
+        res = settlement_study(params, cells, site=site, rate_mm_per_mj=rate, survey=survey,
+                               period_days=period_days, executor=ex, inputs=inputs)
     figures: list[str] = []
     if plot_dir:
         from trackaccel.errors import InputError
