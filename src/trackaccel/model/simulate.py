@@ -73,6 +73,7 @@ def simulate(
     atol: float = 1e-9,
     energy: bool = True,
     progress: bool = False,
+    refine_on_liftoff: bool = True,
 ) -> SimResult:
     """Run the vehicle over the track from static equilibrium.
 
@@ -96,6 +97,9 @@ def simulate(
         Evaluate the whole-system energy balance.
     progress : bool
         Show a progress bar on stderr for the (slow) reference integrator.
+    refine_on_liftoff : bool
+        Default scheme with ``dt=None`` only: if a wheel loses contact, run again at half the
+        step (impacts on re-contact converge more slowly; see docs/model.md).
 
     Returns
     -------
@@ -131,6 +135,12 @@ def simulate(
         store_every = max(1, int(round(OUTPUT_INTERVAL / step)))
     if method == "default":
         traj = run_newmark(prob, step, store_every=int(store_every), with_dissipation=energy)
+        if refine_on_liftoff and dt is None and np.min(traj.F) <= 0.0:
+            # a wheel left the rail: re-contact impacts need a finer step for 0.5 % peaks
+            log.info("a wheel lost contact: rerunning with dt = %.3g s", step / 2)
+            step = step / 2
+            traj = run_newmark(prob, step, store_every=2 * int(store_every), with_dissipation=energy)
+            traj.refined = True
     else:
         nt = max(int(round(prob.t_end / step)), 1)
         bar = None
@@ -153,7 +163,7 @@ def simulate(
                 bar.close()
     res = _make_result(params, prob, traj, defect, reverse, energy)
     res = dataclasses.replace(res, wall_time_s=time.perf_counter() - t_start, integration_s=traj.wall_time_s)
-    if np.min(res.contact_force) <= 0.0:
+    if np.min(res.contact_force) <= 0.0 and method == "default" and not getattr(traj, "refined", False):
         log.warning("a wheel lost contact (%s, %g km/h, defect %s): impact peaks depend on the step; "
                     "check them with dt=%.3g s", params.vehicle.name, params.run.speed_kmh,
                     params.defect.name, step / 2)
@@ -207,6 +217,7 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
         inputs=inputs,
         params=to_dict(params),
         steps=[{"name": "simulate", "method": tr.method, "dt_s": tr.dt, "steps": tr.steps,
+                "refined_on_liftoff": bool(getattr(tr, "refined", False)),
                 "rhs_evals": tr.rhs_evals, "start": "static equilibrium",
                 "body_frozen_at": prob.body_q.tolist()}],
     )
