@@ -594,7 +594,7 @@ register(
         summary="Per-site HTML and PDF reports (calibration, runs, damping, statistics, fit, settlement) and an index",
         params=_REPORT_PARAMS,
         run=_report_run,
-        uses=("process", "batch", "stats", "damping", "fit", "settlement"),
+        uses=("batch", "fit", "settlement"),  # the files it reads (it computes the rest from raw/)
         inputs=_report_inputs,
     )
 )
@@ -676,7 +676,7 @@ register(
         summary="Ballast stiffness per site back-fitted through the model to the measured displacements (thesis 4.11.6)",
         params=_FIT_PARAMS,
         run=_fit_run,
-        uses=("batch", "stats"),
+        uses=("batch",),
         inputs=_fit_inputs,
     )
 )
