@@ -265,6 +265,20 @@ def test_survey_regression_through_the_study(small_sweep, small_traffic, tmp_pat
     assert again.regression.slope_mm_per_mj == pytest.approx(20.0, rel=1e-6)
     assert again.rate_mm_per_mj == pytest.approx(20.0, rel=1e-6)
     assert again.regression.intercept_mm == pytest.approx(0.3, abs=1e-6)
+    # the Fig. 6.10 and profile figures draw the survey points and the regression line
+    import matplotlib.pyplot as plt
+
+    from trackaccel.plots.settlement import settlement_profile, settlement_vs_energy
+
+    fig = settlement_vs_energy(again)
+    line = fig.axes[0].lines[1]
+    x, y = line.get_data()
+    np.testing.assert_allclose(y, 0.3 + 20.0 * np.asarray(x), rtol=1e-6, atol=1e-9)
+    assert len(fig.axes[0].lines[0].get_xdata()) == again.regression.n
+    plt.close(fig)
+    fig = settlement_profile(again, S.read_survey(p))
+    assert any(ln.get_label().startswith("survey 1990-11-29") for ln in fig.axes[0].lines)
+    plt.close(fig)
 
 
 def test_dask_local_cluster_gives_the_local_pool_numbers(small_traffic):
