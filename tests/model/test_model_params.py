@@ -102,3 +102,22 @@ def test_replace_keeps_validation():
     p = ModelParams()
     with pytest.raises(ParameterError, match="track.kp"):
         p.replace(track=dataclasses.replace(p.track, kp=0.0))
+
+
+def test_ballast_damping_default_is_the_thesis_derivation():
+    import csv
+    from pathlib import Path
+
+    from trackaccel.model.params import ZETA_B_LOGDEC, ZETA_B_THESIS
+
+    f = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "field" / "damping_peaks.csv"
+    if not f.is_file():
+        pytest.skip("shared field tables not present")
+    with open(f, encoding="utf-8") as fh:
+        rows = [(abs(float(r["peak_1st_x0_v"])), abs(float(r["peak_3rd_x2_v"]))) for r in csv.DictReader(fh)]
+    thesis = sum(math.log10(a / b) / 2 for a, b in rows) / len(rows)
+    std = [math.log(a / b) / 2 for a, b in rows]
+    zeta = sum(d / math.sqrt(4 * math.pi**2 + d * d) for d in std) / len(rows)
+    assert thesis == pytest.approx(ZETA_B_THESIS, abs=0.005)  # "the average ... is 24 %"
+    assert zeta == pytest.approx(ZETA_B_LOGDEC, abs=0.001)
+    assert TrackParams().zeta_b == ZETA_B_THESIS

@@ -50,6 +50,15 @@ def _check_seq(owner: str, name: str, values: tuple, n: int, **kw: Any) -> None:
         _check(owner, f"{name}[{i}]", v, **kw)
 
 
+#: Ballast damping ratio of the thesis (section 4.11.5): the mean of ``log10(x0/x2)/2`` over the
+#: four peak series of Tables 4.5-4.6 (0.242), read as a fraction of critical. The default.
+ZETA_B_THESIS = 0.24
+#: The same peaks with the standard logarithmic decrement, ``delta = ln(x0/x2)/2`` and
+#: ``zeta = delta/sqrt(4 pi^2 + delta^2)``: 0.088 (inside Mair's 8-18 % quoted in 4.11.5). The
+#: better-founded alternative: ``TrackParams(zeta_b=ZETA_B_LOGDEC)``.
+ZETA_B_LOGDEC = 0.088
+
+
 @dataclass(frozen=True)
 class TrackParams:
     """Two-rail discretely supported track (thesis section 3.2, Table 4.11.6).
@@ -104,7 +113,7 @@ class TrackParams:
     kp: float = 250e6
     zeta_p: float = 0.20
     kb: float = 35e6
-    zeta_b: float = 0.24
+    zeta_b: float = ZETA_B_THESIS
     kb_ends: tuple[float, ...] = ()
     zeta_b_ends: tuple[float, ...] = ()
 
