@@ -48,6 +48,8 @@ def test_params_file_from_fit_is_applied(runner, tmp_path):
     (["--defect", "nosuch_profile"], "unknown name"),
     (["--params", "missing.toml"], "missing.toml"),
     (["--method", "euler"], "--method"),
+    (["--speed", "0.01"], "time steps"),
+    (["--speed", "nan"], "run.speed_kmh"),
 ])
 def test_bad_input_is_one_line_and_exit_2(runner, args, needle):
     res = runner.invoke(main, ["simulate", *args])

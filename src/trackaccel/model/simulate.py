@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Literal
@@ -33,6 +34,10 @@ log = logging.getLogger("trackaccel")
 
 #: Output interval of the node histories [s] (contact forces, peaks and energies use every step).
 OUTPUT_INTERVAL = 1e-4
+#: Largest number of stored node-history rows by default (memory: ~3 kB per row).
+MAX_STORED_ROWS = 20_000
+#: Largest number of time steps accepted for one run (the contact histories keep every step).
+MAX_STEPS = 5_000_000
 
 
 def _mirror_params(params: ModelParams) -> ModelParams:
@@ -131,8 +136,15 @@ def simulate(
     step = default_dt(prob) if dt is None else float(dt)
     if not (step > 0 and np.isfinite(step)):
         raise ParameterError(f"dt: must be positive, got {dt!r}")
+    nsteps = int(round(prob.t_end / step))
+    if nsteps > MAX_STEPS:
+        raise ParameterError(
+            f"run: {nsteps} time steps (travel {prob.t_end * prob.speed:.2f} m at {params.run.speed_kmh:g} km/h, "
+            f"dt {step:.3g} s) exceeds {MAX_STEPS}; raise the speed, shorten start_bay..end_bay or give a larger dt")
     if store_every is None:
-        store_every = max(1, int(round(OUTPUT_INTERVAL / step)))
+        store_every = max(1, int(round(OUTPUT_INTERVAL / step)), int(math.ceil(nsteps / MAX_STORED_ROWS)))
+    if int(store_every) < 1:
+        raise ParameterError(f"store_every: must be >= 1, got {store_every}")
     if method == "default":
         traj = run_newmark(prob, step, store_every=int(store_every), with_dissipation=energy)
         if refine_on_liftoff and dt is None and np.min(traj.F) <= 0.0:
