@@ -30,7 +30,7 @@ def plot_simulation(result: Any, *, title: str | None = None) -> Figure:
     fig = Figure(figsize=(8.0, 8.5), layout="constrained")
     ax1, ax2, ax3 = fig.subplots(3, 1)
     labels = ["wheel 1 (lead, rail A)", "wheel 2 (lead, rail B)", "wheel 3 (trail, rail A)", "wheel 4 (trail, rail B)"]
-    styles = ["-", "--", "-", "--"]
+    styles = ["-", "--", "-.", ":"]
     for j in range(4):
         ax1.plot(result.wheel_x[:, j], result.contact_force[:, j] / 1e3, styles[j], lw=1.0, label=labels[j])
     if result.defect_x is not None:
