@@ -391,3 +391,25 @@ def test_params_file_without_defect_gets_the_sites(tmp_path):
     q = tmp_path / "own.toml"
     q.write_text('[track]\nkb = 25e6\n[defect]\nname = "site1"\n')
     assert S.load_site_params(2, q)[0].defect.name == "site1"  # an explicit defect is kept
+
+
+def test_perfect_rail_energy_scales_as_speed_times_load_squared():
+    """Quasi-static check: on perfect rail the seat deflection under a bogie is w(x - v t), linear in
+    the wheel load P, so a ballast damper dissipates E = c_b v integral (dw/dx)^2 dx, i.e.
+    E ~ v P^2. Dynamic effects (bogie bounce, sleeper passing) are small at 60-120 km/h."""
+    base = short_base("none")
+    cells = {(v, al): S.TrafficCell("westbound", v, al, 1) for v, al in ((60, 21), (80, 14), (100, 14), (120, 14), (100, 5.8), (100, 21))}
+    ratio = {}
+    for key, c in cells.items():
+        p = S.cell_params(base, c)
+        r = S.run_energy(p)
+        i = 6  # the middle sleeper of 13: passed fully by every run
+        # perfect rail, symmetric vehicle: both rails dissipate the same
+        assert r.energy_j[i, 0] == pytest.approx(r.energy_j[i, 1], rel=1e-8)
+        ratio[key] = r.energy_j[i, 0] / (c.speed_kmh * p.vehicle.axle_load_t**2)
+    # load at a fixed speed: the track is linear, so P^2 holds to the contact nonlinearity (0.5%)
+    at100 = [ratio[(100, al)] for al in (5.8, 14, 21)]
+    assert np.ptp(at100) < 5e-3 * np.mean(at100)
+    # speed at a fixed load: proportional to v within 5% over 60-120 km/h (dynamic amplification)
+    r14 = [ratio[(v, 14)] for v in (80, 100, 120)] + [ratio[(60, 21)]]
+    assert np.ptp(r14) < 0.05 * np.mean(r14)
