@@ -500,3 +500,25 @@ def test_batch_stage_reports_bad_recording_and_goes_on(tmp_path):
     manifest = Path(r.stage("batch").values["manifest"])  # outside the root: an absolute path
     assert manifest.is_file() and manifest.is_relative_to(tmp_path / "out" / "batch")
     assert run_pipeline(p, executor="serial").status("batch") == "cached"
+
+
+def test_run_lock_blocks_a_second_writer_and_stale_lock_is_taken_over(toy):
+    import os
+    import subprocess
+    import sys
+
+    root, write, reg = toy
+    lock = root / "out" / ".cache" / "run.lock"
+    lock.parent.mkdir(parents=True)
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        lock.write_text(str(sleeper.pid))  # a live process holds the folder
+        with pytest.raises(InputError, match=f"another trackaccel run .pid {sleeper.pid}."):
+            run_pipeline(write(), registry=reg, executor="serial")
+        assert not (root / "out" / "total.txt").exists()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    assert sleeper.pid != os.getpid()
+    r = run_pipeline(write(), registry=reg, executor="serial")  # its pid is gone now: stale, taken over
+    assert r.ok and not lock.exists()

@@ -278,6 +278,7 @@ def run_pipeline(
 
     results: list[StageResult] = []
     upstream: dict[str, StageResult] = {}
+    lock = None if dry_run else _acquire_lock(spec)
     try:
         for ss in spec.stages:
             st = reg[ss.stage]
@@ -319,6 +320,8 @@ def run_pipeline(
             upstream[ss.stage] = res
     finally:
         lazy.close()
+        if lock is not None:
+            lock.unlink(missing_ok=True)
 
     wall = time.perf_counter() - t_start
     prov = provenance(
@@ -335,6 +338,43 @@ def run_pipeline(
     if not dry_run:
         atomic_write_text(spec.out_dir / "pipeline.json", json.dumps(_jsonable(result.to_dict()), indent=1))
     return result
+
+
+def _acquire_lock(spec: PipelineSpec) -> Path:
+    """Take ``<output>/.cache/run.lock`` (holding our PID), so two runs never write one folder.
+
+    A lock left by a process that no longer exists (a killed run) is taken over.
+    """
+    spec.cache_dir.mkdir(parents=True, exist_ok=True)
+    lock = spec.cache_dir / "run.lock"
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text().strip() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and pid != os.getpid() and _alive(pid):
+                raise InputError(spec.out_dir, f"another trackaccel run (pid {pid}) is writing this output folder; "
+                                 f"wait for it, or remove {lock} if no run is going on") from None
+            log.warning("taking over a stale lock %s (pid %s is not running)", lock, pid or "?")
+            lock.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(str(os.getpid()))
+        return lock
+    raise InputError(spec.out_dir, f"cannot take the run lock {lock}")  # pragma: no cover - racing runs
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
 
 
 def _why_changed(m: cache.Manifest, params: dict[str, Any], inputs: list[dict[str, str]]) -> str:
