@@ -66,7 +66,11 @@ class SimResult:
     ballast_energy : ndarray (n, 2) [J]
         Energy dissipated by each ballast damper (sleeper, rail) over the run.
     seat_peak_down : ndarray (n, 2) [m]
-        Largest downward displacement of each rail-seat node over the run (every step).
+        Largest downward displacement of each rail-seat node over the run (every step), from the
+        unloaded geometry (includes the track's own-weight sag).
+    seat_rest_down : ndarray (n, 2) [m]
+        Downward displacement of each rail-seat node under the track's own weight alone (the rest
+        state before the vehicle arrives; what a field accelerometer is zeroed on).
     energy : EnergyBalance or None
     steps, rhs_evals, newton_iters : int
     wall_time_s : float [s]
@@ -105,6 +109,7 @@ class SimResult:
     defect_rail: int
     provenance: dict[str, Any] = field(default_factory=dict)
     integration_s: float = 0.0
+    seat_rest_down: np.ndarray | None = None
 
     # -- summary numbers -----------------------------------------------------------------------
     @property
@@ -115,8 +120,14 @@ class SimResult:
 
     @property
     def peak_sleeper_displacement_mm(self) -> float:
-        """Largest downward displacement of the reported rail-seat node [mm] (defect rail)."""
-        return float(1e3 * self.seat_peak_down[self.report_sleeper, self.defect_rail])
+        """Largest downward displacement caused by the vehicle at the reported rail-seat node [mm].
+
+        Measured from the track's rest state under its own weight (as the field accelerometers,
+        whose double integral starts from the track at rest), on the defect rail.
+        """
+        i, r = self.report_sleeper, self.defect_rail
+        rest = 0.0 if self.seat_rest_down is None else self.seat_rest_down[i, r]
+        return float(1e3 * (self.seat_peak_down[i, r] - rest))
 
     @property
     def peak_contact_force_kn(self) -> float:
@@ -149,11 +160,15 @@ class SimResult:
             Velocity, positive down.
         x_sleeper : float [m]
             Position of the sleeper from the model's left end.
+
+        The displacement is measured from the track's rest state under its own weight (as
+        :attr:`peak_sleeper_displacement_mm`).
         """
         i = self.report_sleeper if sleeper is None else int(sleeper)
         r = self.defect_rail if rail is None else int(rail)
         k = 0 if r == 0 else 3
-        return self.t, -self.sleeper_w[:, i, k], -self.sleeper_v[:, i, k], float(self.x_nodes[i])
+        rest = 0.0 if self.seat_rest_down is None else self.seat_rest_down[i, r]
+        return self.t, -self.sleeper_w[:, i, k] - rest, -self.sleeper_v[:, i, k], float(self.x_nodes[i])
 
     def summary(self) -> dict[str, Any]:
         """The JSON keys of ``trackaccel simulate --json`` (and a few more)."""

@@ -216,13 +216,18 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
             alpha = tr.alpha
         eb = energy_balance(tr.t, U, V, prob.M, prob.C, prob.K, prob.F0, alpha, prob.Ch, work, tr.dissipated)
     defect_x, defect_rail = _defect_centre(defect)
+    # rest state: the track alone under its own weight (no vehicle)
+    import scipy.sparse.linalg as sla
+
+    u_rest = sla.spsolve(track.K.tocsc(), prob.F_grav[: track.ndof])
+    rest = -u_rest[track.seat]
     L = track.length
     if reverse:
         rail_w, rail_v = rail_w[:, :, ::-1], rail_v[:, :, ::-1]
         rail_th = -rail_th[:, :, ::-1]
         sl_w, sl_v = sl_w[:, ::-1], sl_v[:, ::-1]
         pad, ballast = pad[:, ::-1], ballast[:, ::-1]
-        Eb, peak = Eb[::-1], peak[::-1]
+        Eb, peak, rest = Eb[::-1], peak[::-1], rest[::-1]
         wheel_x = L - wheel_x
     inputs = [defect.source] if defect.source and Path(defect.source).is_file() else []
     prov = provenance(
@@ -238,6 +243,7 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
         rail_v=rail_v, rail_theta=rail_th, sleeper_w=sl_w, sleeper_v=sl_v, pad_force=pad,
         ballast_force=ballast, t_contact=tc, wheel_x=wheel_x, contact_force=tr.F,
         ballast_energy=np.ascontiguousarray(Eb), seat_peak_down=np.ascontiguousarray(peak),
+        seat_rest_down=np.ascontiguousarray(rest),
         energy=eb, steps=tr.steps, rhs_evals=tr.rhs_evals, newton_iters=tr.newton_iters,
         wall_time_s=tr.wall_time_s, dt=tr.dt, defect_x=defect_x, defect_rail=defect_rail,
         provenance=prov,
