@@ -522,3 +522,24 @@ def test_run_lock_blocks_a_second_writer_and_stale_lock_is_taken_over(toy):
     assert sleeper.pid != os.getpid()
     r = run_pipeline(write(), registry=reg, executor="serial")  # its pid is gone now: stale, taken over
     assert r.ok and not lock.exists()
+
+
+def test_cli_failed_stage_exit_status_1_and_reason(tmp_path):
+    """process on records in volts with neither a calibrate stage nor 'factor' fails with its
+    reason; ingest still ran; the exit status is 1."""
+    p = tmp_path / "p.toml"
+    p.write_text(f'[pipeline]\nroot = "{REPO.as_posix()}"\noutput = "{(tmp_path / "out").as_posix()}"\n'
+                 '[[stages]]\nstage = "ingest"\ninputs = "raw/records/R97Z.txt"\n'
+                 '[[stages]]\nstage = "process"\nplots = false\n')
+    r = CliRunner().invoke(main, ["run", str(p), "--json", "--executor", "serial"])
+    assert r.exit_code == 1
+    d = json.loads(r.stdout)
+    st = {s["id"]: s for s in d["stages"]}
+    assert st["ingest"]["status"] == "ran" and st["process"]["status"] == "failed"
+    assert "records are in volts; give 'factor'" in st["process"]["reason"]
+    assert d["ok"] is False
+    # with the factor given, it runs (ingest stays cached)
+    p.write_text(p.read_text() + "factor = 1925.0\n")
+    r = CliRunner().invoke(main, ["run", str(p), "--json"])
+    assert r.exit_code == 0, r.output
+    assert [s["status"] for s in json.loads(r.stdout)["stages"]] == ["cached", "ran"]
