@@ -817,9 +817,43 @@ def run_reference(prob: Problem, t_eval: np.ndarray | None = None, *, method: st
                 k += 1
     wall = time.perf_counter() - t0
     U, Vv = Y[:, :n].copy(), Y[:, n:].copy()
-    F = np.zeros((len(t_eval), 4))
-    A = np.zeros_like(F)
-    S = np.zeros_like(F)
-    for i, t in enumerate(t_eval):
-        F[i], _, A[i], S[i] = _contact_py(prob, t, U[i])
+    F, A, S = _contact_batch(prob, t_eval, U)
     return Trajectory(t_eval, U, Vv, F, A, S, steps, int(nfev[0]), 0, wall, f"reference-{method}", None)
+
+
+def _contact_batch(prob: Problem, t: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contact forces, compressions and slopes for many states at once (vectorised numpy)."""
+    from trackaccel.model.elements import hermite, hermite_slope
+
+    nt = len(t)
+    F = np.zeros((nt, 4))
+    A = np.zeros((nt, 4))
+    S = np.zeros((nt, 4))
+    rows = np.arange(nt)
+    for j in range(4):
+        rail = int(prob.wheel_rail[j])
+        x = prob.x0 + prob.speed * np.asarray(t) + prob.wheel_off[j]
+        e = np.minimum((x / prob.spacing).astype(int), prob.nst)
+        xi = (x - e * prob.spacing) / prob.spacing
+        N = hermite(xi, prob.spacing)
+        dN = hermite_slope(xi, prob.spacing)
+        h = np.zeros(nt)
+        sl = np.zeros(nt)
+        parts = ((prob.rail_w, e - 1), (prob.rail_t, e - 1), (prob.rail_w, e), (prob.rail_t, e))
+        for c, (arr, node) in enumerate(parts):
+            ok = (node >= 0) & (node < prob.nst)
+            d = arr[rail, np.clip(node, 0, prob.nst - 1)]
+            val = np.where(ok, U[rows, d], 0.0)
+            h += N[c] * val
+            sl += dN[c] * val
+        lo, hi = prob.doff[rail], prob.doff[rail + 1]
+        xs, zs = prob.dxs[lo:hi], prob.dzs[lo:hi]
+        r = np.interp(x, xs, zs, left=0.0, right=0.0)
+        k = np.clip(np.searchsorted(xs, x), 1, len(xs) - 1)
+        inside = (x > xs[0]) & (x < xs[-1])
+        rs = np.where(inside, (zs[k] - zs[k - 1]) / (xs[k] - xs[k - 1]), 0.0)
+        a = h - U[:, prob.wheel_dofs[j]] + r
+        A[:, j] = a
+        F[:, j] = (np.maximum(a, 0.0) / prob.Ch) ** 1.5
+        S[:, j] = sl + rs
+    return F, A, S
