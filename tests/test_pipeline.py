@@ -543,3 +543,13 @@ def test_cli_failed_stage_exit_status_1_and_reason(tmp_path):
     r = CliRunner().invoke(main, ["run", str(p), "--json"])
     assert r.exit_code == 0, r.output
     assert [s["status"] for s in json.loads(r.stdout)["stages"]] == ["cached", "ran"]
+
+
+def test_two_stages_writing_the_same_file_is_an_error(toy):
+    root, write, reg = toy
+    p = root / "twice.toml"
+    p.write_text('[pipeline]\noutput = "out"\n[[stages]]\nstage = "count"\nfile = "notes.txt"\n'
+                 '[[stages]]\nstage = "count"\nid = "count-again"\nfile = "data/a.txt"\n')
+    r = run_pipeline(p, registry=reg, executor="serial")
+    assert r.status("count") == "ran" and r.status("count-again") == "failed"
+    assert "wrote out/count.txt, which stage 'count' wrote before it" in r.stage("count-again").reason

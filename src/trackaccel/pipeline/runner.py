@@ -403,6 +403,14 @@ def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResu
             if not p.is_file():
                 raise InputError(p, f"stage '{ss.id}' said it wrote this file, but it is not there")
             files.append({"path": rel(p), "sha256": file_sha256(p)})
+        owners = {f["path"]: r.id for r in {id(r): r for r in upstream.values()}.values() for f in r.files}
+        clash = [f["path"] for f in files if f["path"] in owners]
+        if clash:
+            raise ParameterError(
+                f"{spec.path}: stage '{ss.id}' wrote {clash[0]}, which stage '{owners[clash[0]]}' wrote "
+                f"before it{f' (and {len(clash) - 1} more)' if len(clash) > 1 else ''}; give one of them a "
+                "distinct output/folder key"
+            )
         res.files = files
         res.values = _jsonable(out.values)
         res.failures = [{"item": str(f.get("item", "")), "reason": str(f.get("reason", ""))} for f in out.failures]
