@@ -284,6 +284,13 @@ class DaskExecutor(Executor):
         except ImportError as err:  # pragma: no cover - dask[distributed] is a dependency
             raise ParameterError(f"executor needs dask.distributed, which cannot be imported: {err}") from None
         self._cluster = None
+        # The scheduler and client log every connection at INFO to the 'distributed' loggers, which
+        # propagate to a root handler (the command line's); keep them at WARNING unless trackaccel
+        # itself is asked for debug output.
+        if logging.getLogger("trackaccel").getEffectiveLevel() > logging.DEBUG:
+            for name in ("distributed", "distributed.scheduler", "distributed.core", "distributed.worker", "distributed.nanny"):
+                if logging.getLogger(name).getEffectiveLevel() < logging.WARNING:
+                    logging.getLogger(name).setLevel(logging.WARNING)
         if address is None:
             self.spec = "dask-local"
             self.workers = int(workers) if workers else _default_workers()
