@@ -1,11 +1,12 @@
 #!/usr/bin/env python
 """Make the small committed set of SYNTHETIC recordings in raw/recordings/.
 
-Three runs spanning sites and speeds (R81: site 1, 100 km/h; R94: site 2, 130 km/h; R117:
-site 3, 110 km/h) and the calibration tone of each test day (R67, R85, R112, R157; 0.25 s, 40
-cycles), at realistic noise with seed 1990, times to 5 decimals (the reader accepts the rounding
+Two runs of different sites and speeds (R81: site 1, 100 km/h; R94: site 2, 130 km/h; more
+with ``trackaccel synth --run N``) and the calibration tone of each test day (R67, R85, R112, R157; 0.25 s, 40
+cycles), the true response from the bundled model (``trackaccel.model.simulate``), at
+realistic noise with seed 1990, times to 5 decimals (the reader accepts the rounding
 jitter) and volts to 4 significant digits (0.1 mV or better, below the 0.61 mV ADC step) to keep
-the set under ~16 MB. Rerunning reproduces the files exactly.
+the set near 11 MB (the truth keeps the displacement only, float32). Rerunning reproduces the files exactly.
 
     .venv/bin/python scripts/make_recordings.py [--out raw/recordings]
 """
@@ -16,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-RUNS = (81, 94, 117)
+RUNS = (81, 94)
 TESTS = (1, 2, 3, 4)
 SEED = 1990
 
@@ -30,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
 
     cat = load_catalog()
     for run in RUNS:
-        r = write_run(cat, run, args.out, seed=SEED, noise="realistic", time_decimals=5, value_digits=4)
+        r = write_run(cat, run, args.out, seed=SEED, noise="realistic", source="model", time_decimals=5, value_digits=4,
+                      truth_acc=False)
         print(f"{r.path}  true peak {r.peak_true_mm:.3f} mm  factor {r.true_factor:.2f}")
     for test in TESTS:
         t = write_tone(cat, test, args.out, seed=SEED, noise="realistic", duration_s=0.25,

@@ -184,8 +184,13 @@ def _model_fit(perturb_kb: float = 1.0, zeta_b: float | None = None, source: str
     return run
 
 
-def study_methods() -> dict[str, Callable[[Case], float]]:
-    """The methods compared, by label (thesis preset first)."""
+def study_methods(template_source: str = "beam") -> dict[str, Callable[[Case], float]]:
+    """The methods compared, by label (thesis preset first).
+
+    ``template_source`` is the simulator of the model fit's templates: with ``beam`` templates on
+    a ``beam`` truth the fit is an inverse crime; on a ``model`` truth (the full finite-element
+    model) it is not.
+    """
     return {
         "thesis (fft, 15 Hz)": _registry_method("thesis"),
         "fft 5 Hz": _registry_method("fft", highpass_hz=5.0, pad=32000, dc_bins=1, highpass_domain="frequency"),
@@ -194,9 +199,9 @@ def study_methods() -> dict[str, Callable[[Case], float]]:
         "fft-inverse": _registry_method("fft-inverse"),
         "quiet (no roll-off correction)": _registry_method("quiet", rolloff_hz=0.0),
         "quiet": _registry_method("quiet"),
-        "model-fit (window alone)": _model_fit(whole_record=False),
-        "model-fit": _model_fit(),
-        "model-fit, kb grid x0.7, damping 0.12": _model_fit(perturb_kb=0.7, zeta_b=0.12),
+        "model-fit (window alone)": _model_fit(whole_record=False, source=template_source),
+        "model-fit": _model_fit(source=template_source),
+        "model-fit, kb grid x0.7, damping 0.12": _model_fit(perturb_kb=0.7, zeta_b=0.12, source=template_source),
     }
 
 
@@ -235,7 +240,7 @@ def run_study(sites: Iterable[int] = SITES, vehicles: Iterable[str] = tuple(VEHI
     StudyResult
         ``rows``: site, vehicle, speed_kmh, seed, method, true_peak_mm, est_peak_mm, rel_error.
     """
-    methods = methods or study_methods()
+    methods = methods or study_methods("beam")
     grid = [(s, v, sp, sd) for s in sites for v in vehicles for sp in speeds for sd in seeds]
     it = grid if progress is None else progress(grid)
     rows = []

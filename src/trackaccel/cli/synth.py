@@ -17,8 +17,9 @@ from trackaccel.errors import ParameterError, TrackaccelError
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=str), default="raw/recordings",
               show_default=True, help="Output folder.")
 @click.option("--tones", is_flag=True, help="Also write the calibration tone of each test day involved.")
-@click.option("--source", type=click.Choice(["beam", "model"]), default="beam", show_default=True,
-              help="Simulator of the true sleeper response.")
+@click.option("--source", type=click.Choice(["beam", "model"]), default="model", show_default=True,
+              help="Simulator of the true sleeper response: the bundled model (a few seconds per "
+                   "distinct bogie) or the fast closed-form beam.")
 @click.option("--catalog", "catalog_path", type=click.Path(path_type=str), default="raw/catalog",
               show_default=True, help="Catalog folder.")
 @click.option("--time-decimals", type=int, default=6, show_default=True, help="Decimals of the time column.")

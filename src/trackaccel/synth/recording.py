@@ -288,16 +288,20 @@ def chain_for_test(test: int, noise: str = "realistic", **overrides: Any) -> Cha
     return chain_preset(noise, tape_gain=gain, tape_offset_v=offset, **overrides)
 
 
-def _write_truth(path: Path, truth: Truth, meta: dict[str, Any], start: int = 0) -> None:
+def _write_truth(path: Path, truth: Truth, meta: dict[str, Any], *, with_acc: bool = True) -> None:
+    """Truth table: ``disp_m`` (float32; 7 significant digits, nm on mm) and optionally
+    ``acc_m_s2`` (float32); the time axis is ``arange(n) / fs`` (``fs_hz`` in the metadata)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    n = truth.disp.size
-    t = (np.arange(n) + start) / truth.fs
-    tbl = pa.table({"time_s": t, "disp_m": truth.disp, "acc_m_s2": truth.acc})
+    cols = {"disp_m": truth.disp.astype(np.float32)}
+    if with_acc:
+        cols["acc_m_s2"] = truth.acc.astype(np.float32)
+    tbl = pa.table(cols)
+    meta = {**meta, "fs_hz": truth.fs, "n_samples": int(truth.disp.size)}
     tbl = tbl.replace_schema_metadata({b"trackaccel.truth": json.dumps(meta, default=str).encode()})
     with atomic_path(path) as tmp:
-        pq.write_table(tbl, tmp, compression="zstd")
+        pq.write_table(tbl, tmp, compression="zstd", compression_level=9)
 
 
 def read_truth(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -310,14 +314,19 @@ def read_truth(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, di
     try:
         tbl = pq.read_table(p)
         meta = json.loads(tbl.schema.metadata[b"trackaccel.truth"])
-        return tbl["time_s"].to_numpy(), tbl["disp_m"].to_numpy(), meta
+        disp = tbl["disp_m"].to_numpy().astype(np.float64)
+        if "time_s" in tbl.column_names:
+            t = tbl["time_s"].to_numpy()
+        else:
+            t = np.arange(disp.size) / float(meta["fs_hz"])
+        return t, disp, meta
     except (KeyError, TypeError, ValueError, OSError) as exc:
         raise InputError(p, f"not a trackaccel truth file ({exc})") from None
 
 
 def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int = 1990,
               noise: str = "realistic", source: str = "beam", time_decimals: int = 8,
-              value_digits: int = 7) -> SynthResult:
+              value_digits: int = 7, truth_acc: bool = True) -> SynthResult:
     """Synthesise one run and write ``R<run>.txt`` (CTRAN-style) and ``R<run>.truth.parquet``.
 
     Parameters
@@ -334,6 +343,8 @@ def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int =
     time_decimals, value_digits : int
         Text precision (fewer decimals keep the committed set small; the reader accepts the
         resulting jitter of the time column).
+    truth_acc : bool
+        Also keep the true acceleration in the truth file (the committed set leaves it out).
 
     References
     ----------
@@ -355,7 +366,7 @@ def write_run(catalog, run: int, out_dir: str | os.PathLike[str], *, seed: int =
             "chain": chain.to_dict(), "chain_info": out.info, "true_factor": out.info["true_factor"],
             "bogies": list(truth.bogie_peaks), "kb_n_per_m": None,
             "model": _model_summary(source, plan.site)}
-    _write_truth(tpath, truth, meta)
+    _write_truth(tpath, truth, meta, with_acc=truth_acc)
     write_ctran(rec, path, time_decimals=time_decimals, value_digits=value_digits)
     return SynthResult(run=run, kind="run", path=path, truth_path=tpath, n_samples=rec.n,
                        n_clipped=out.n_clipped, true_factor=out.info["true_factor"],

@@ -204,7 +204,7 @@ def _beam_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: 
 def _model_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: float,
                     zeta_b: float | None = None) -> Response:
     try:
-        from trackaccel.model import simulate
+        from trackaccel.model.simulate import simulate
         from trackaccel.model.params import DefectParams, ModelParams, RunParams, TrackParams
     except (ImportError, AttributeError) as exc:  # pragma: no cover - depends on the model landing
         raise ModelError(f"the model source needs trackaccel.model.simulate ({exc}); use source='beam'") from None
