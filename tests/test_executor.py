@@ -160,3 +160,14 @@ def test_model_sweep_same_numbers_on_every_executor(dask_threads):
     assert np.all(np.diff(w) < 0)
     slopes = np.diff(np.log(w)) / np.diff(np.log(kbs))
     assert np.all((slopes > -1.0) & (slopes < -0.6)), slopes
+
+
+def test_local_pool_recovers_after_a_worker_dies():
+    """A worker that dies (here: os._exit) fails its items; the pool is replaced, not left broken."""
+    import os
+    from concurrent.futures.process import BrokenProcessPool
+
+    with get_executor("local", workers=1) as ex:
+        out = ex.map(functools.partial(os._exit), [3], return_exceptions=True)
+        assert isinstance(out[0], Failure) and isinstance(out[0].error, BrokenProcessPool)
+        assert ex.map(abs, [-1, -2]) == [1, 2]

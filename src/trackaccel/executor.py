@@ -226,6 +226,7 @@ class LocalPoolExecutor(Executor):
 
     def _map(self, fn, items, desc, return_exceptions):
         from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
 
         pool = self._get_pool()
         futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
@@ -244,6 +245,12 @@ class LocalPoolExecutor(Executor):
                             other.cancel()
                         break
                 bar.update(1)
+        if any(isinstance(e, BrokenProcessPool) for e in errors.values()):
+            # a worker died (killed, out of memory, a crash in C code): this pool is unusable now;
+            # the next map starts a fresh one
+            log.warning("a worker process of the local pool died; starting a new pool for later work")
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
         if errors and not return_exceptions:
             raise errors[min(errors)]
         for i, err in errors.items():
