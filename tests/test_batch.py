@@ -61,7 +61,7 @@ def recordings(tmp_path_factory):
         end_s = float(wins["end_s"].max()) + 0.3
         bogies = tuple(b for b in plan.bogies if b.t_centre_s < end_s + 0.5)
         plan = dataclasses.replace(plan, bogies=bogies, n_samples=int(end_s * FS))
-        truth = truth_for_plan(plan)
+        truth = truth_for_plan(plan, source="beam")  # the closed-form source: fast
         out = measure(truth.acc, chain_for_test(test, "realistic"), np.random.SeedSequence([7, run]))
         write_parquet(Record(out.volts, FS, "V", ChannelMeta(run=run, site=plan.site)), d / f"R{run}.parquet")
         _write_truth(d / f"R{run}.truth.parquet", truth.disp, truth.acc)
