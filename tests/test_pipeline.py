@@ -553,3 +553,37 @@ def test_two_stages_writing_the_same_file_is_an_error(toy):
     r = run_pipeline(p, registry=reg, executor="serial")
     assert r.status("count") == "ran" and r.status("count-again") == "failed"
     assert "wrote out/count.txt, which stage 'count' wrote before it" in r.stage("count-again").reason
+
+
+def test_fit_settlement_report_chain_matches_library(tmp_path):
+    """fit -> settlement -> report for one site, kept small (one vehicle, coarse tolerance, two
+    traffic cells): the stage results are the library's, the settlement uses the fitted TOML,
+    and the report shows both."""
+    from trackaccel.fit import fit_site
+    from trackaccel.settlement import load_site_params, read_traffic, settlement_study
+
+    traffic = tmp_path / "traffic.csv"
+    traffic.write_text("direction,speed_kmh,axle_load_t,bogies\neastbound,80,21,100\nwestbound,80,21,50\n")
+    p = tmp_path / "p.toml"
+    p.write_text(
+        f'[pipeline]\nroot = "{REPO.as_posix()}"\noutput = "{(tmp_path / "out").as_posix()}"\n'
+        '[[stages]]\nstage = "fit"\nsites = [2]\nvehicles = ["aqmh4228"]\nxtol = 0.05\ngrid = 2\nkb_range = [1.0e7, 4.0e7]\n'
+        f'[[stages]]\nstage = "settlement"\nsites = [2]\ntraffic = "{traffic.as_posix()}"\nfigures = false\n'
+        '[[stages]]\nstage = "report"\nsites = [2]\nstats = false\n'
+    )
+    r = run_pipeline(p, executor="local", workers=2)
+    assert r.ok, [(s.id, s.status, s.reason) for s in r.stages]
+    kb = r.stage("fit").values["sites"]["2"]["kb_n_per_m"]
+    direct = fit_site(2, ("aqmh4228",), xtol=0.05, n_grid=2, kb_range=(1.0e7, 4.0e7), executor="serial")
+    assert kb == direct.kb_n_per_m  # same numbers as the library, whichever executor
+    toml = tmp_path / "out" / "fit" / "site2.toml"
+    params, _ = load_site_params(2, toml)
+    assert params.track.kb == pytest.approx(kb, rel=1e-12)  # the settlement read the fitted kb
+    want = settlement_study(params, read_traffic(traffic), site=2, executor="serial")
+    got = json.loads((tmp_path / "out" / "settlement" / "site-2" / "site2-settlement.json").read_text())
+    assert got["energy_j_per_sleeper"] == pytest.approx(list(want.energy_j_per_sleeper), rel=1e-12)
+    assert got["model_runs"] == 4  # two cells, each over the dip and over perfect rail
+    html = (tmp_path / "out" / "site-2" / "index.html").read_text()
+    assert "fitted kb" in html and "Settlement" in html
+    assert (tmp_path / "out" / "index.html").is_file()
+    assert (tmp_path / "out" / "site-2" / "report.pdf").read_bytes()[:5] == b"%PDF-"
