@@ -69,13 +69,13 @@ def test_a_void_under_one_sleeper_end_deflects_that_end_more():
     assert void.seat_peak_down[11, 0] > void.seat_peak_down[11, 1]
 
 
-def test_lift_off_reruns_at_half_the_step_unless_dt_is_given():
+def test_newmark_lift_off_reruns_at_half_the_step_unless_dt_is_given():
     # BR vehicle over 60 mm corrugation at 135 km/h (section 5.5): the wheels leave the rail
     p = default_params("br").replace(defect__name="corrugation", run__start_bay=9.0, run__end_bay=10.5)
-    auto = simulate(p, energy=False)
+    auto = simulate(p, energy=False, scheme="newmark")
     assert auto.min_contact_force_kn == 0.0 and auto.summary()["contact_lost"]
     assert auto.dt == pytest.approx(1e-5, rel=0.01)
     assert auto.provenance["steps"][0]["refined_on_liftoff"] is True
-    fixed = simulate(p, energy=False, dt=2e-5)
+    fixed = simulate(p, energy=False, dt=2e-5, scheme="newmark")
     assert fixed.dt == pytest.approx(2e-5, rel=0.01)
     assert fixed.provenance["steps"][0]["refined_on_liftoff"] is False

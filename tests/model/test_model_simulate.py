@@ -34,7 +34,7 @@ def test_static_start_stays_static_for_a_creeping_vehicle(base):
     # 0.36 km/h over 1 mm: a creeping vehicle must follow the static solution at every position;
     # a start away from equilibrium would ring at the P2 / bogie frequencies with ~kN amplitudes.
     p = base.replace(run__speed_kmh=0.36, run__start_bay=8.0, run__end_bay=8.0 + 0.001 / 0.66)
-    r = simulate(p, dt=1e-4)
+    r = simulate(p, dt=2e-5)
     P = p.vehicle.total_mass * G / 4
     # total wheel load = weight of everything above the rails (frozen body at its static height)
     assert r.contact_force[0].sum() == pytest.approx(4 * P, rel=1e-6)
@@ -91,22 +91,25 @@ def test_default_agrees_with_the_reference_integrator(base):
     assert fast.peak_sleeper_displacement_mm == pytest.approx(ref.peak_sleeper_displacement_mm, rel=0.005)
 
 
+# measured relative residuals at the default 2e-5 s step (damped, undamped), both falling ~4x per
+# halving (second order): Newmark 8e-4, 3e-4; Zhai 2.2e-3, 4.6e-3
+BALANCE_BOUND = {"newmark": 1.5e-3, "zhai": 8e-3}
+
+
+@pytest.mark.parametrize("scheme", ["zhai", "newmark"])
 @pytest.mark.parametrize("damped", [False, True])
-def test_energy_balance_closes(base, damped):
+def test_energy_balance_closes(base, damped, scheme):
     p = base.replace(defect__name="site1")
     p = p if damped else _undamped(p)
-    r = simulate(p, store_every=1)
-    r2 = simulate(p, dt=r.dt / 2, store_every=2)
+    r = simulate(p, store_every=1, scheme=scheme)
+    r2 = simulate(p, dt=r.dt / 2, store_every=2, scheme=scheme)
     e, e2 = r.energy, r2.energy
     if not damped:
         assert np.max(np.abs(e.dissipated)) == 0.0
     else:
         assert e.dissipated[-1] > 50.0  # about 150 J into all dampers over the run
-    # trapezoidal (Newmark) treatment of the moving Hertz contact: O(dt^2) balance error, measured
-    # 8e-4 (damped) and 3e-4 (undamped) of the largest energy term at the default 2e-5 s step,
-    # falling 4x and 3.3x per halving
-    assert e.relative_residual() < 1.5e-3
-    assert e2.relative_residual() < e.relative_residual() / 2.5
+    assert e.relative_residual() < BALANCE_BOUND[scheme]
+    assert e2.relative_residual() < e.relative_residual() / 3
 
 
 def test_ballast_energy_is_trengs_trapezoid(site1_run):
@@ -161,3 +164,24 @@ def test_result_outputs(site1_run, tmp_path):
     assert pads == pytest.approx(4 * 93185.19 + 2 * 23 * 47 * 0.66 * G, rel=0.03)
     fig = site1_run.plot()
     assert len(fig.axes) == 3
+
+
+def test_explicit_step_is_capped_by_stability_and_newmark_is_not(base):
+    from trackaccel.errors import ModelError
+
+    # a 100x stiffer pad raises the highest frequency ~10x: the explicit step must shrink
+    p = base.replace(track__kp=2.5e10, run__start_bay=8.0, run__end_bay=9.0)
+    r = simulate(p, energy=False)
+    assert r.dt < 0.75 * 2e-5 and np.all(np.isfinite(r.contact_force))
+    with pytest.raises(ModelError, match="stability limit"):
+        simulate(p, dt=2e-5, energy=False)
+    nm = simulate(p, dt=2e-5, energy=False, scheme="newmark")  # implicit: unconditionally stable
+    assert nm.peak_contact_force_kn == pytest.approx(r.peak_contact_force_kn, rel=0.02)
+
+
+def test_zhai_and_newmark_agree(base, site1_run):
+    nm = simulate(base.replace(defect__name="site1"), scheme="newmark", energy=False)
+    assert site1_run.method == "default-zhai" and nm.method == "default-newmark"
+    assert nm.peak_contact_force_kn == pytest.approx(site1_run.peak_contact_force_kn, rel=0.005)
+    assert nm.peak_sleeper_displacement_mm == pytest.approx(site1_run.peak_sleeper_displacement_mm, rel=0.001)
+    assert np.allclose(nm.ballast_energy, site1_run.ballast_energy, rtol=0.005)

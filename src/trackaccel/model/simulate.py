@@ -79,6 +79,7 @@ def simulate(
     energy: bool = True,
     progress: bool = False,
     refine_on_liftoff: bool = True,
+    scheme: Literal["zhai", "newmark"] = "zhai",
 ) -> SimResult:
     """Run the vehicle over the track from static equilibrium.
 
@@ -87,9 +88,14 @@ def simulate(
     params : ModelParams
         Track, vehicle, contact, run and defect parameters.
     method : {"default", "reference"}
-        ``default``: compiled Newmark average-acceleration scheme with the constant effective
-        matrix factorised once and Newton on the contact compressions. ``reference``: scipy
-        adaptive Runge-Kutta (``reference_method``, RK45 as the thesis's ode45) at ``rtol``/``atol``.
+        ``default``: a compiled fixed-step scheme (``scheme``). ``reference``: scipy adaptive
+        Runge-Kutta (``reference_method``, RK45 as the thesis's ode45) at ``rtol``/``atol``.
+    scheme : {"zhai", "newmark"}
+        Fixed-step scheme of the default method. ``zhai`` (default): Zhai's explicit two-step
+        scheme (one banded product per step; conditionally stable: the step is capped at
+        ``0.5/omega_max``). ``newmark``: implicit average acceleration with the constant effective
+        matrix factorised once and Newton on the four contact compressions (unconditionally
+        stable; reruns at half the step on loss of contact, ``refine_on_liftoff``).
     dt : float [s], optional
         Time step of the default scheme (default 2e-5 s: 25 steps per period at 2 kHz). For the
         reference, the output grid spacing.
@@ -103,8 +109,8 @@ def simulate(
     progress : bool
         Show a progress bar on stderr for the (slow) reference integrator.
     refine_on_liftoff : bool
-        Default scheme with ``dt=None`` only: if a wheel loses contact, run again at half the
-        step (impacts on re-contact converge more slowly; see docs/model.md).
+        Newmark with ``dt=None`` only: if a wheel loses contact, run again at half the step
+        (impacts on re-contact converge more slowly with it; see docs/model.md).
 
     Returns
     -------
@@ -124,6 +130,8 @@ def simulate(
     """
     if method not in ("default", "reference"):
         raise ParameterError(f"method: must be 'default' or 'reference', got {method!r}")
+    if scheme not in ("zhai", "newmark"):
+        raise ParameterError(f"scheme: must be 'zhai' or 'newmark', got {scheme!r}")
     if not isinstance(params, ModelParams):
         raise ParameterError("params: must be a ModelParams")
     t_start = time.perf_counter()
@@ -145,7 +153,16 @@ def simulate(
         store_every = max(1, int(round(OUTPUT_INTERVAL / step)), int(math.ceil(nsteps / MAX_STORED_ROWS)))
     if int(store_every) < 1:
         raise ParameterError(f"store_every: must be >= 1, got {store_every}")
-    if method == "default":
+    if method == "default" and scheme == "zhai":
+        from trackaccel.model.explicit import STABILITY_FRACTION, omega_max, run_zhai
+
+        if dt is None:
+            limit = 0.98 * STABILITY_FRACTION / omega_max(prob)
+            if step > limit:
+                step = limit
+                store_every = max(1, int(round(OUTPUT_INTERVAL / step)), int(math.ceil(prob.t_end / step / MAX_STORED_ROWS)))
+        traj = run_zhai(prob, step, store_every=int(store_every))
+    elif method == "default":
         traj = run_newmark(prob, step, store_every=int(store_every), with_dissipation=energy)
         if refine_on_liftoff and dt is None and np.min(traj.F) <= 0.0:
             # a wheel left the rail: re-contact impacts need a finer step for 0.5 % peaks
@@ -175,7 +192,8 @@ def simulate(
                 bar.close()
     res = _make_result(params, prob, traj, defect, reverse, energy)
     res = dataclasses.replace(res, wall_time_s=time.perf_counter() - t_start, integration_s=traj.wall_time_s)
-    if np.min(res.contact_force) <= 0.0 and method == "default" and not getattr(traj, "refined", False):
+    if (np.min(res.contact_force) <= 0.0 and method == "default" and scheme == "newmark"
+            and not getattr(traj, "refined", False)):
         log.warning("a wheel lost contact (%s, %g km/h, defect %s): impact peaks depend on the step; "
                     "check them with dt=%.3g s", params.vehicle.name, params.run.speed_kmh,
                     params.defect.name, step / 2)

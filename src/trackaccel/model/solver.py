@@ -712,7 +712,7 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     wall = time.perf_counter() - t0
     tfine = np.arange(nsteps + 1) * dt
     tr = Trajectory(tfine[::store_every][: nst_store + 1], U, Vs, Fc, Al, Sl, nsteps, nsteps, int(iters),
-                    wall, "default", dt)
+                    wall, "default-newmark", dt)
     tr.t_contact = tfine
     tr.ballast_energy = Eb.reshape(-1, 2)
     tr.seat_min = seat_min.reshape(-1, 2)
