@@ -417,3 +417,22 @@ def test_process_pool_gives_the_serial_numbers(first, recordings, tmp_path):
     a = B.read_results(out_serial).drop("input_file", "truth_file", "calibration_source")
     b = B.read_results(tmp_path / "out").drop("input_file", "truth_file", "calibration_source")
     assert a.equals(b)  # same pure function, same numbers, bit for bit
+
+
+def test_interval_from_the_accuracy_study_quantiles(recordings, tmp_path, monkeypatch):
+    from trackaccel import accuracy
+
+    rec_dir, _ = recordings
+    out = tmp_path / "out"
+    a = _batch(rec_dir, out)
+    df = B.read_results(out)
+    assert df["peak_low_mm"].is_null().all() and df["peak_high_mm"].is_null().all()  # no study: no interval
+    q = (-0.85, -0.55)  # est = true (1 + e): the thesis preset keeps 15-45 % of the peak
+    monkeypatch.setitem(accuracy.ERROR_QUANTILES, "thesis", q)
+    b = _batch(rec_dir, out)
+    assert (a.processed, b.processed) == (2, 2)  # new quantiles are a new result
+    df = B.read_results(out)
+    pk = df["peak_displacement_mm"].to_numpy()
+    assert np.allclose(df["peak_low_mm"], pk / (1 + q[1]), rtol=1e-12)
+    assert np.allclose(df["peak_high_mm"], pk / (1 + q[0]), rtol=1e-12)
+    assert (df["peak_low_mm"] < df["peak_high_mm"]).all()
