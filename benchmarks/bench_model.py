@@ -43,16 +43,24 @@ def main() -> None:
     simulate(p, energy=False)  # warm-up: numba compile (or cache load)
     first_call_s = time.perf_counter() - t0
 
-    best_total, best_int, fast = float("inf"), float("inf"), None
+    best_total, best_int, best_cpu, fast = float("inf"), float("inf"), float("inf"), None
     for _ in range(a.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = simulate(p, energy=False)
-        total = time.perf_counter() - t0
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
+        best_cpu = min(best_cpu, cpu)
         if total < best_total:
             best_total, best_int, fast = total, r.integration_s, r
-    t0 = time.perf_counter()
+    simulate(p, energy=False, scheme="newmark")  # warm-up of the implicit kernel
+    nm_best, nm = float("inf"), None
+    for _ in range(a.repeat):
+        t0 = time.perf_counter()
+        r = simulate(p, energy=False, scheme="newmark")
+        if time.perf_counter() - t0 < nm_best:
+            nm_best, nm = time.perf_counter() - t0, r
+    t0, c0 = time.perf_counter(), time.process_time()
     ref = simulate(p, method="reference", rtol=a.ref_rtol, atol=a.ref_atol, energy=False)
-    ref_total = time.perf_counter() - t0
+    ref_total, ref_cpu = time.perf_counter() - t0, time.process_time() - c0
 
     out = {
         "case": "AQMH 4228, 110 km/h, kb 35 MN/m, site1 weld, trailing axle bay 1 -> 18",
@@ -69,6 +77,12 @@ def main() -> None:
                       "peak_sleeper_displacement_mm": ref.peak_sleeper_displacement_mm,
                       "min_contact_force_kn": ref.min_contact_force_kn},
         "speed_ratio": ref_total / best_total,
+        "newmark": {"wall_time_s": nm_best, "steps": nm.steps, "newton_iters": nm.newton_iters,
+                    "speed_ratio": ref_total / nm_best,
+                    "peak_force_rel_diff": nm.peak_contact_force_kn / ref.peak_contact_force_kn - 1,
+                    "peak_displacement_rel_diff": nm.peak_sleeper_displacement_mm / ref.peak_sleeper_displacement_mm - 1},
+        "cpu_time_s": {"default": best_cpu, "reference": ref_cpu, "ratio": ref_cpu / best_cpu},
+        "load_average_1min": os.getloadavg()[0],
         "peak_force_rel_diff": fast.peak_contact_force_kn / ref.peak_contact_force_kn - 1,
         "peak_displacement_rel_diff": fast.peak_sleeper_displacement_mm / ref.peak_sleeper_displacement_mm - 1,
         "simulated_time_s": float(fast.t[-1]),
@@ -84,15 +98,21 @@ def main() -> None:
     d, rf = out["default"], out["reference"]
     print(out["case"])
     print(f"first call (numba compile or cache load): {first_call_s:.2f} s")
-    print(f"default   : {d['wall_time_s']:.4f} s wall ({d['integration_s']:.4f} s integrating), {d['steps']} steps, "
+    print(f"default   : {fast.method}, {d['wall_time_s']:.4f} s wall ({d['integration_s']:.4f} s integrating), {d['steps']} steps, "
           f"{d['rhs_evals']} RHS evals, {d['newton_iters']} contact Newton iterations, dt {d['dt_s']:.3g} s")
     print(f"reference : {rf['wall_time_s']:.2f} s wall, {rf['steps']} steps, {rf['rhs_evals']} RHS evals "
           f"({rf['method']}, rtol {a.ref_rtol:g})")
-    print(f"ratio     : {out['speed_ratio']:.1f}x   (simulated {out['simulated_time_s']:.3f} s of travel)")
+    print(f"ratio     : {out['speed_ratio']:.1f}x wall, {out['cpu_time_s']['ratio']:.1f}x CPU "
+          f"({out['cpu_time_s']['default']:.3f} s vs {out['cpu_time_s']['reference']:.2f} s); "
+          f"simulated {out['simulated_time_s']:.3f} s of travel; load average {out['load_average_1min']:.1f}")
     print(f"peak force: {d['peak_contact_force_kn']:.2f} vs {rf['peak_contact_force_kn']:.2f} kN "
           f"({100 * out['peak_force_rel_diff']:+.3f} %)")
     print(f"peak disp : {d['peak_sleeper_displacement_mm']:.4f} vs {rf['peak_sleeper_displacement_mm']:.4f} mm "
           f"({100 * out['peak_displacement_rel_diff']:+.4f} %)")
+    n = out["newmark"]
+    print(f"newmark   : {n['wall_time_s']:.4f} s wall, {n['steps']} steps, {n['newton_iters']} Newton iterations, "
+          f"ratio {n['speed_ratio']:.1f}x, peak force {100 * n['peak_force_rel_diff']:+.3f} %, "
+          f"disp {100 * n['peak_displacement_rel_diff']:+.4f} %  (scheme='newmark', not the default)")
     print("targets   :", ", ".join(f"{k}={'PASS' if v else 'FAIL'}" for k, v in out["targets"].items()))
 
 

@@ -49,6 +49,7 @@ def test_params_file_from_fit_is_applied(runner, tmp_path):
     (["--params", "missing.toml"], "missing.toml"),
     (["--method", "euler"], "--method"),
     (["--speed", "0.01"], "time steps"),
+    (["--scheme", "rk4"], "--scheme"),
     (["--speed", "nan"], "run.speed_kmh"),
 ])
 def test_bad_input_is_one_line_and_exit_2(runner, args, needle):

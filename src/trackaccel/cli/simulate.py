@@ -53,10 +53,14 @@ def build_params(vehicle: str | None, speed: float | None, kb: float | None, def
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
               help="Write contact force and sleeper displacement against position (PNG/PDF/SVG).")
 @click.option("--method", default="default", show_default=True, metavar="default|reference",
-              help="default: compiled Newmark (fast); reference: scipy RK45 (slow, accurate).")
-@click.option("--dt", type=float, default=None, help="Time step [s] (default 2e-5; use 1e-5 when a wheel lifts off).")
+              help="default: compiled fixed-step scheme (fast); reference: scipy RK45 (slow, accurate).")
+@click.option("--scheme", default="zhai", show_default=True, metavar="zhai|newmark",
+              help="Fixed-step scheme of the default method: zhai (explicit, fastest) or newmark (implicit).")
+@click.option("--dt", type=float, default=None,
+              help="Time step [s] (default 2e-5, capped by the explicit stability limit).")
 @json_option
-def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_path, method, dt, as_json) -> None:
+def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_path, method, scheme, dt,
+             as_json) -> None:
     """Run half a vehicle over the two-rail track model from static equilibrium.
 
     Prints the peak downward displacement of the rail-seat node of the sleeper nearest the defect
@@ -78,8 +82,10 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
 
     if method not in ("default", "reference"):
         raise ParameterError(f"--method: must be 'default' or 'reference', got {method!r}")
+    if scheme not in ("zhai", "newmark"):
+        raise ParameterError(f"--scheme: must be 'zhai' or 'newmark', got {scheme!r}")
     params = build_params(vehicle, speed, kb, defect, direction, params_file)
-    res = run(params, method=method, dt=dt, progress=method == "reference")
+    res = run(params, method=method, dt=dt, progress=method == "reference", scheme=scheme)
     if out_path:
         res.to_parquet(out_path)
     if plot_path:
