@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -40,6 +41,7 @@ def main() -> None:
     ap.add_argument("--executor", default="local")
     ap.add_argument("--preset", default=None, help="default: the registry's default preset")
     ap.add_argument("--generate", default=None, metavar="RUNS", help="synthesise these runs first (comma list)")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary results folder")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -77,6 +79,10 @@ def main() -> None:
         "mean_abs_rel_error_vs_truth": None if mare is None else round(float(mare), 4),
         "target": "batch + fits for all four sites under 60 s (fits: benchmarks/bench_fit.py)",
     }
+    if args.keep:
+        res["results"] = str(out)
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
