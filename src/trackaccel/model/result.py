@@ -46,7 +46,8 @@ class SimResult:
     ----------
     params : ModelParams
     method : str
-        ``default`` (Newmark) or ``reference-RK45`` / ``reference-DOP853``.
+        ``default-zhai`` (explicit, the default), ``default-newmark`` or ``reference-RK45`` /
+        ``reference-DOP853``.
     t : ndarray (nt,) [s]
         Time grid of the node histories.
     x_nodes : ndarray (n,) [m]

@@ -1,11 +1,14 @@
-"""Time integration of the track/vehicle model: static equilibrium, fast Newmark, RK reference.
+"""Time integration of the track/vehicle model: static equilibrium, implicit Newmark, RK reference.
+
+(The default fixed-step scheme, Zhai's explicit method, is in :mod:`trackaccel.model.explicit`
+and reuses the problem set-up, static start and compiled helpers of this module.)
 
 The equations of motion are ``M a + C v + K u = F0 - B(x(t))^T F(alpha)`` with the constant linear
 part (``M`` diagonal, ``C`` and ``K`` banded, block diagonal track | vehicle), a constant load
 ``F0`` (gravity and the frozen body's secondary spring forces) and the Hertz forces
 ``F_j = (alpha_j/C)^1.5`` of the four wheels, ``alpha = B u + r`` (:mod:`.contact`).
 
-Default scheme: Newmark average acceleration (trapezoidal rule; unconditionally stable, no
+Implicit scheme (``scheme="newmark"``): Newmark average acceleration (trapezoidal rule; unconditionally stable, no
 numerical damping, energy conserving for the linear part). The effective matrix
 ``K + 2C/dt + 4M/dt^2`` is constant: it is Cholesky-factorised ONCE in band form. Each step needs
 one banded solve for the linear predictor and a Newton iteration on the four contact compressions
@@ -649,7 +652,7 @@ def prepare_newmark(prob: Problem, dt: float) -> tuple[np.ndarray, ...]:
 
 def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, store_every: int = 1,
                 with_dissipation: bool = True) -> Trajectory:
-    """Fast default: Newmark average acceleration with Newton on the contact DOFs (compiled).
+    """Implicit Newmark average acceleration with Newton on the contact DOFs (compiled).
 
     Parameters
     ----------
