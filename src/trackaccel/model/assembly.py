@@ -431,7 +431,7 @@ def coupled_linear_system(
         wheel_x = wheel_positions(params, xc)
     if k_contact is None:
         Cf = hertz_constant(params.contact)
-        load = params.vehicle.total_mass * 9.81 / 4 - 0.0  # static wheel load [N]
+        load = params.vehicle.total_mass * 9.81 / 4  # static wheel load [N]
         k_contact = linear_stiffness(load, Cf)
     kc = np.broadcast_to(np.asarray(k_contact, float), (4,))
     B = contact_matrix(track, veh, np.asarray(wheel_x, float))

@@ -445,9 +445,6 @@ class ModelParams:
             raise ParameterError(
                 f"run.end_bay: leading axle would leave the model ({lead_end:.3f} m >= "
                 f"{self.track.length:.3f} m); lower end_bay or add sleepers")
-        if abs(self.vehicle.axle_half_length - self.track.sl) > 1e-12:
-            # allowed, but the wheels then sit at the axle's nodes, not over the sleeper nodes
-            pass
 
     def replace(self, **sections: Any) -> ModelParams:
         """Copy with whole sections or ``section__field=value`` overrides replaced."""
