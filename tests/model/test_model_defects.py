@@ -79,3 +79,17 @@ def test_newmark_lift_off_reruns_at_half_the_step_unless_dt_is_given():
     fixed = simulate(p, energy=False, dt=2e-5, scheme="newmark")
     assert fixed.dt == pytest.approx(2e-5, rel=0.01)
     assert fixed.provenance["steps"][0]["refined_on_liftoff"] is False
+
+
+def test_a_void_stays_at_its_sleeper_when_travelling_the_other_way():
+    p = default_params("aqmh4228", start_bay=2.0, end_bay=19.0)
+    kb = np.full((23, 2), 35e6)
+    kb[6, 0] = 35e6 / 10  # void under sleeper 6, rail A (not at a mirror-symmetric place)
+    p = p.replace(track__kb_ends=tuple(kb.ravel()))
+    fw = simulate(p, energy=False)
+    rv = simulate(p.replace(run__direction="reverse"), energy=False)
+    for r in (fw, rv):
+        down = r.seat_peak_down[:, 0]
+        assert int(np.argmax(down)) == 6
+    # the mirrored sleeper (16) is an ordinary one in both runs
+    assert rv.seat_peak_down[16, 0] < 0.7 * rv.seat_peak_down[6, 0]
