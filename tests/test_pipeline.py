@@ -587,3 +587,35 @@ def test_fit_settlement_report_chain_matches_library(tmp_path):
     assert "fitted kb" in html and "Settlement" in html
     assert (tmp_path / "out" / "index.html").is_file()
     assert (tmp_path / "out" / "site-2" / "report.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def _peek_run(params, ctx):
+    read = ctx.upstream("read")
+    out = ctx.output("peek.txt")
+    out.write_text("sees read\n" if read is not None else "blind\n")
+    return StageOutput(files=[out])
+
+
+def test_conditional_upstream_read_decides_the_cache(toy):
+    """A stage that does not read an optional upstream stage (reads(params) leaves it out) neither
+    sees it nor reruns when its files change; with the key set, it does both."""
+    root, write, reg = toy
+    register(Stage("peek", "look upstream", {"look": Param("bool", False, "read the read stage")}, _peek_run,
+                   uses=("read",), reads=lambda p: ("read",) if p["look"] else ()), reg)
+    p = root / "peek.toml"
+
+    def pipe(look):
+        p.write_text(f'[pipeline]\noutput = "out"\n[[stages]]\nstage = "read"\ninputs = "data/*.txt"\n'
+                     f'[[stages]]\nstage = "peek"\nlook = {look}\n')
+        return p
+
+    run_pipeline(pipe("false"), registry=reg, executor="serial")
+    assert (root / "out" / "peek.txt").read_text() == "blind\n"
+    (root / "data" / "a.txt").write_text("5 5\n")
+    r = run_pipeline(pipe("false"), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "ran", "peek": "cached"}
+    r = run_pipeline(pipe("true"), registry=reg, executor="serial")
+    assert r.status("peek") == "ran" and (root / "out" / "peek.txt").read_text() == "sees read\n"
+    (root / "data" / "a.txt").write_text("6 5\n")
+    r = run_pipeline(pipe("true"), registry=reg, executor="serial")
+    assert _statuses(r) == {"read": "ran", "peek": "ran"}

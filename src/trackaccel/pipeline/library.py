@@ -518,6 +518,7 @@ register(
         params=_STATS_PARAMS,
         run=_stats_run,
         uses=("batch",),
+        reads=lambda p: ("batch",) if p["source"] in ("auto", "batch") else (),
         inputs=_catalog_files,
     )
 )
@@ -677,6 +678,7 @@ register(
         params=_FIT_PARAMS,
         run=_fit_run,
         uses=("batch",),
+        reads=lambda p: ("batch",) if p["source"] == "batch" else (),
         inputs=_fit_inputs,
     )
 )

@@ -198,9 +198,9 @@ class _LazyExecutor:
             self.made.close()
 
 
-def _upstream_inputs(stage: Stage, upstream: Mapping[str, StageResult]) -> list[dict[str, str]]:
+def _upstream_inputs(stage: Stage, params: dict[str, Any], upstream: Mapping[str, StageResult]) -> list[dict[str, str]]:
     files: list[dict[str, str]] = []
-    for dep in (*stage.needs, *stage.uses):
+    for dep in stage.upstream_read(params):
         res = upstream.get(dep)
         if res is not None:
             files.extend(res.files)
@@ -283,8 +283,9 @@ def run_pipeline(
         for ss in spec.stages:
             st = reg[ss.stage]
             res = StageResult(id=ss.id, stage=ss.stage, status=FAILED, params=ss.params)
-            blocked = [d for d in (*st.needs, *st.uses) if d in upstream and not upstream[d].ok]
-            pending = [d for d in (*st.needs, *st.uses) if d in upstream and upstream[d].status == WOULD_RUN]
+            reads = st.upstream_read(ss.params)
+            blocked = [d for d in reads if d in upstream and not upstream[d].ok]
+            pending = [d for d in reads if d in upstream and upstream[d].status == WOULD_RUN]
             if blocked:
                 res.status = SKIPPED
                 res.reason = f"upstream stage '{upstream[blocked[0]].id}' {upstream[blocked[0]].status}"
@@ -293,7 +294,7 @@ def run_pipeline(
                 res.reason = f"after upstream stage '{upstream[pending[0]].id}'"
             else:
                 ext = [{"path": rel(p), "sha256": file_sha256(p)} for p in external[ss.id]]
-                res.inputs = ext + _upstream_inputs(st, upstream)
+                res.inputs = ext + _upstream_inputs(st, ss.params, upstream)
                 res.key = cache.cache_key(st.name, st.version, ss.params, res.inputs)
                 cached_reason = "forced (--force)" if force else None
                 m = None
@@ -391,7 +392,10 @@ def _why_changed(m: cache.Manifest, params: dict[str, Any], inputs: list[dict[st
 
 
 def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResult, rel) -> None:
-    ctx = StageContext(spec, ss.id, upstream, lazy)
+    # a stage sees only the upstream stages its cache key covers, so what it reads is what it hashed
+    reads = set(st.upstream_read(ss.params))
+    visible = {k: v for k, v in upstream.items() if v.stage in reads}
+    ctx = StageContext(spec, ss.id, visible, lazy)
     t0 = time.perf_counter()
     try:
         out = st.run(dict(ss.params), ctx)

@@ -79,6 +79,10 @@ class Stage:
         (their SHA-256 goes into the cache key). Must not depend on upstream outputs.
     version : int
         Bumped when the stage's output for the same inputs changes, so old caches are redone.
+    reads : callable, optional
+        ``reads(params) -> names``: which of ``uses`` the stage reads with these parameters
+        (default: all of them). A stage that does not read an upstream stage is not rerun when
+        that stage's files change.
     """
 
     name: str
@@ -89,9 +93,16 @@ class Stage:
     uses: tuple[str, ...] = ()
     inputs: Callable[[dict[str, Any], StageContext], list[Path]] | None = None
     version: int = 1
+    reads: Callable[[dict[str, Any]], tuple[str, ...]] | None = None
 
     def defaults(self) -> dict[str, Any]:
         return {k: p.default for k, p in self.params.items() if not p.required}
+
+    def upstream_read(self, params: dict[str, Any]) -> tuple[str, ...]:
+        """The upstream stages whose files this stage reads with these parameters (its cache key
+        depends on exactly those): ``needs`` plus ``reads(params)``, or plus all of ``uses``."""
+        extra = self.reads(params) if self.reads is not None else self.uses
+        return tuple(dict.fromkeys((*self.needs, *extra)))
 
 
 #: name -> Stage, for every stage whose library is available.
