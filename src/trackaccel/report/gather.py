@@ -164,7 +164,7 @@ def _float_or_none(v: Any) -> float | None:
 
 
 def batch_calibrations(batch: str | os.PathLike[str], catalog: Any, site: int) -> list[ToneCalibration]:
-    """The day calibrations the batch wrote (``<batch>/calibrations/test=N.json``) for ``site``'s test days.
+    """The day calibrations the batch wrote (``<batch>/_calibrations/test=N.json``) for ``site``'s test days.
 
     The tone itself is read back from the file the batch calibrated (to draw its peaks) when it
     still exists.
@@ -174,7 +174,9 @@ def batch_calibrations(batch: str | os.PathLike[str], catalog: Any, site: int) -
 
     out = []
     for t in tests_for_site(catalog, site):
-        p = Path(batch) / "calibrations" / f"test={t}.json"
+        from trackaccel.batch import CALIBRATION_DIR
+
+        p = Path(batch) / CALIBRATION_DIR / f"test={t}.json"
         if not p.is_file():
             continue
         try:
@@ -349,7 +351,7 @@ def gather_site_inputs(
         Compute the site statistics from the measured table (and ``results_table``).
     batch : path, optional
         A ``trackaccel batch`` output folder: its results table gives the processed runs (and the
-        site statistics, unless ``results_table`` is given) and its ``calibrations/`` the day
+        site statistics, unless ``results_table`` is given) and its ``_calibrations/`` the day
         factors; the run records in ``records`` are then not processed again (tones still are, for
         days the batch did not calibrate).
 
