@@ -30,7 +30,6 @@ COMMANDS: dict[str, str] = {
     "modes": "trackaccel.cli.modes:modes",
     "synth": "trackaccel.cli.synth:synth",
     "accuracy": "trackaccel.cli.accuracy:accuracy",
-    "modes": "trackaccel.cli.modes:modes",
     "fit": "trackaccel.cli.fit:fit",
     "settlement": "trackaccel.cli.settlement:settlement",
     "simulate": "trackaccel.cli.simulate:simulate",
