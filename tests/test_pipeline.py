@@ -371,25 +371,6 @@ def _copy_repo_pipeline(tmp_path, name):
     return p
 
 
-def test_cli_run_json_and_rerun_cached(tmp_path):
-    p = _copy_repo_pipeline(tmp_path, "quick")
-    runner = CliRunner()
-    r1 = runner.invoke(main, ["run", str(p), "--json", "--executor", "serial"])
-    assert r1.exit_code == 0, r1.output
-    d1 = json.loads(r1.stdout)
-    assert d1["ok"] is True and d1["name"] == "quick"
-    assert {s["status"] for s in d1["stages"]} == {"ran"}
-    assert d1["outputs"] and Path(d1["output_dir"]).is_relative_to(tmp_path)
-    for f in d1["outputs"]:
-        assert (REPO / f).is_file() or Path(f).is_file()
-    assert d1["provenance"]["pipeline_file"]["sha256"]
-    assert all(len(i["sha256"]) == 64 for i in d1["provenance"]["inputs"])
-    r2 = runner.invoke(main, ["run", str(p), "--json"])
-    assert {s["status"] for s in json.loads(r2.stdout)["stages"]} == {"cached"}
-    rec = json.loads((Path(d1["output_dir"]) / "pipeline.json").read_text())
-    assert rec["counts"]["cached"] == len(d1["stages"])
-
-
 def test_cli_dry_run_and_errors(tmp_path):
     p = _copy_repo_pipeline(tmp_path, "quick")
     runner = CliRunner()
@@ -427,9 +408,10 @@ def test_thesis_damping_reproduces_table_4_5_4_6(tmp_path):
     assert (df["damping_percent_of_critical"] < 10).all()
 
 
-def test_quick_signal_chain_matches_library_and_table_4_2(tmp_path):
-    """ingest -> calibrate -> process through the pipeline gives exactly the library's numbers,
-    and the tone factor reproduces Table 4.2 (run 85) within the 0.2 % of issue 2."""
+def test_quick_pipeline_command_numbers_and_cache(tmp_path):
+    """``trackaccel run quick.toml --json``, then cached; ingest -> calibrate -> process gives
+    exactly the library's numbers, and the tone factor reproduces Table 4.2 (run 85) within the
+    0.2 % of issue 2; a changed process key reruns process only."""
     import polars as pl
 
     from trackaccel.catalog import load_table
@@ -438,8 +420,24 @@ def test_quick_signal_chain_matches_library_and_table_4_2(tmp_path):
     from trackaccel.signal.integrate import displacement
 
     p = _copy_repo_pipeline(tmp_path, "quick")
-    r = run_pipeline(p, executor="local", workers=2)
-    assert r.ok, [(s.id, s.reason) for s in r.stages]
+    runner = CliRunner()  # the command, as a user runs it (its --json is PipelineResult.to_dict())
+    r1 = runner.invoke(main, ["run", str(p), "--json", "--executor", "local", "--workers", "2"])
+    assert r1.exit_code == 0, r1.output
+    d1 = json.loads(r1.stdout)
+    assert d1["ok"] is True and d1["name"] == "quick"
+    assert {s["status"] for s in d1["stages"]} == {"ran"}
+    assert d1["outputs"] and Path(d1["output_dir"]).is_relative_to(tmp_path)
+    for f in d1["outputs"]:
+        assert (REPO / f).is_file() or Path(f).is_file()
+    assert d1["provenance"]["pipeline_file"]["sha256"]
+    assert all(len(i["sha256"]) == 64 for i in d1["provenance"]["inputs"])
+    r2 = runner.invoke(main, ["run", str(p), "--json"])
+    assert {s["status"] for s in json.loads(r2.stdout)["stages"]} == {"cached"}
+    rec = json.loads((Path(d1["output_dir"]) / "pipeline.json").read_text())
+    assert rec["counts"]["cached"] == len(d1["stages"])
+
+    r = run_pipeline(p, executor="serial")  # all cached: the API gives the stage values back
+    assert r.ok and all(s.status == "cached" for s in r.stages)
     out = r.spec.out_dir
     t42 = load_table("calibration", REPO / "raw" / "catalog").filter(pl.col("run") == 85)
     factor = r.stage("calibrate").values["factor"]
