@@ -231,8 +231,9 @@ class VehicleParams:
     J_axle : float [kg m^2] or None
         Axle centre rotary inertia; ``None``: ``ma * axle_half_length**2 / 12`` (TRCKV033).
     I_body_roll : float [kg m^2] or None
-        Roll inertia of the half body (free only in modal analysis); ``None``: a uniform box
-        3.0 m wide and 2.5 m high, ``mv (3.0^2 + 2.5^2)/12`` (documented pick, not in the thesis).
+        Roll inertia of the half body (free only in modal analysis); ``None``: TREIG4's
+        ``mv sss^2 / 12``, which reproduces the body-roll wavelength of section 5.5 (18 bays at
+        110 km/h; a 3.0 x 2.5 m uniform box would give 32.5 bays and put roll below bounce).
     """
 
     name: str = "aqmh4228"
@@ -270,7 +271,7 @@ class VehicleParams:
         if self.J_axle is None:
             object.__setattr__(self, "J_axle", self.ma * self.axle_half_length**2 / 12)
         if self.I_body_roll is None:
-            object.__setattr__(self, "I_body_roll", self.mv * (3.0**2 + 2.5**2) / 12)
+            object.__setattr__(self, "I_body_roll", self.mv * self.sss**2 / 12)
         for name in ("I_pitch", "I_roll", "J_axle", "I_body_roll"):
             _check(o, name, getattr(self, name))
 
