@@ -353,10 +353,16 @@ def test_known_but_unavailable_stage_says_so(tmp_path):
 # the shipped pipelines and the command
 # ----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["thesis", "quick"])
-def test_shipped_pipelines_validate(name):
+def test_shipped_pipelines_validate(name, tmp_path):
     spec = parse_pipeline(REPO / "pipelines" / f"{name}.toml")
     assert spec.root == REPO and spec.stages
     assert spec.out_dir.is_relative_to(REPO / "reports")
+    # and every input they name is in the repository (the pre-flight of a real run)
+    r = run_pipeline(_copy_repo_pipeline(tmp_path, name), dry_run=True)
+    assert [s.status for s in r.stages] == ["would run"] * len(spec.stages)
+    if name == "thesis":  # the main command reproduces the whole thesis chain
+        assert {s.stage for s in spec.stages} >= {"ingest", "calibrate", "process", "batch", "stats",
+                                                  "damping", "fit", "settlement", "report"}
 
 
 def _copy_repo_pipeline(tmp_path, name):
