@@ -57,7 +57,9 @@ def run(pipeline: str, executor: str | None, workers: int | None, force: bool, d
       trackaccel run pipelines/thesis.toml --executor dask-local --workers 2
       trackaccel run pipelines/thesis.toml --executor dask://10.0.0.5:8786
 
-    The pipeline format, every stage and its keys: docs/pipelines.md.
+    Progress: a bar per batch of independent work on stderr; `trackaccel -v run ...` also logs
+    each stage as it starts and ends. The pipeline format, every stage and its keys:
+    docs/pipelines.md.
     """
     from trackaccel.pipeline.runner import run_pipeline
 

@@ -314,8 +314,12 @@ def run_pipeline(
                     res.reason = cached_reason or ""
                 else:
                     res.reason = cached_reason or ""
+                    log.info("stage %s: running (%s)", ss.id, res.reason)
                     _run_stage(st, ss, spec, upstream, lazy, res, rel)
-            log.info("stage %s: %s%s", ss.id, res.status, f" ({res.reason})" if res.reason else "")
+            if res.status == RAN:
+                log.info("stage %s: ran in %.2f s", ss.id, res.seconds)
+            else:
+                log.info("stage %s: %s%s", ss.id, res.status, f" ({res.reason})" if res.reason else "")
             results.append(res)
             upstream[ss.id] = res
             upstream[ss.stage] = res
