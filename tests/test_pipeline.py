@@ -317,6 +317,8 @@ def test_spec_reports_every_problem_and_nothing_runs(toy):
         ('[[stages]]\nstage = "read"\ninputs = ["a"]\n[[stages]]\nstage = "scale"\nfactor = -1\n', "below the minimum 0"),
         ('[[stages]]\nfactor = 1\n', "missing key 'stage'"),
         ('[pipeline]\nexecutor = "gpu"\n', "executor 'gpu' is not one of"),
+        ('[pipeline]\nroot = "a\\u0000b"\n', "key 'root' contains a NUL character"),
+        ('[[stages]]\nstage = "count"\nfile = "n\\u0000"\n', "key 'file' contains a NUL character"),
         ('[pipeline\n', "not valid TOML"),
         ("", "pipeline file is empty"),
     ],
@@ -623,3 +625,49 @@ def test_conditional_upstream_read_decides_the_cache(toy):
     (root / "data" / "a.txt").write_text("6 5\n")
     r = run_pipeline(pipe("true"), registry=reg, executor="serial")
     assert _statuses(r) == {"read": "ran", "peek": "ran"}
+
+
+def test_mangled_pipeline_files_give_only_project_errors(tmp_path_factory):
+    """Truncated, byte-flipped and spliced versions of thesis.toml either parse or raise the
+    project's own error (one line naming the file), never anything else."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as hs
+
+    from trackaccel.errors import TrackaccelError
+
+    original = (REPO / "pipelines" / "thesis.toml").read_bytes()
+    folder = tmp_path_factory.mktemp("mangled")
+
+    @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(cut=hs.integers(0, len(original)), flips=hs.lists(hs.tuples(hs.integers(0, len(original) - 1),
+                                                                       hs.integers(0, 255)), max_size=4),
+           junk=hs.one_of(hs.binary(max_size=20), hs.sampled_from([b'"\\u0000"', b'\\u0000', b"\x00", b'= "\\u0000x"\n'])))
+    def check(cut, flips, junk):
+        data = bytearray(original[:cut] + junk + original[cut:][: len(original) // 3])
+        for pos, byte in flips:
+            if pos < len(data):
+                data[pos] = byte
+        p = folder / "m.toml"
+        p.write_bytes(bytes(data))
+        try:
+            parse_pipeline(p)
+        except TrackaccelError as err:
+            msg = str(err)
+            assert msg.startswith(str(p)) and "\n" not in msg
+
+    check()
+
+
+def test_paths_the_system_rejects_are_one_line_errors(tmp_path):
+    """A path longer than the file system allows (in an input key or as the output folder) is
+    the project's error with a shortened path, not an OSError traceback."""
+    long = "a" * 5000
+    p = tmp_path / "p.toml"
+    p.write_text(f'[pipeline]\nroot = "{REPO.as_posix()}"\noutput = "{long}"\n[[stages]]\nstage = "damping"\n')
+    with pytest.raises(InputError, match="cannot write the output folder: File name too long") as ei:
+        run_pipeline(p)
+    assert len(str(ei.value)) < 300
+    p.write_text(f'[pipeline]\nroot = "{REPO.as_posix()}"\n[[stages]]\nstage = "ingest"\ninputs = "{long}/*.txt"\n')
+    r = CliRunner().invoke(main, ["run", str(p), "--dry-run"])
+    assert r.exit_code == 2 and "cannot use its input paths: File name too long" in r.stderr
+    assert r.stderr.count("\n") == 1 and len(r.stderr) < 400

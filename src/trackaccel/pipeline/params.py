@@ -122,6 +122,8 @@ def check_value(p: Param, value: Any) -> tuple[Any, str | None]:
         ok = isinstance(value, dict)
     if not ok:
         return value, f"must be {KINDS[k]}, got {type(value).__name__} {value!r}"
+    if k in ("path", "glob", "str", "list[str]") and any("\x00" in v for v in (value if isinstance(value, list) else [value])):
+        return value, "contains a NUL character (\\u0000), which no file name can hold"
     if p.choices is not None:
         vals = value if isinstance(value, list) else [value]
         bad = [v for v in vals if v not in p.choices]

@@ -260,13 +260,17 @@ def run_pipeline(
         ctx = StageContext(spec, ss.id, {}, lazy)
         try:
             external[ss.id] = list(st.inputs(ss.params, ctx)) if st.inputs else []
+            missing = [p for p in external[ss.id] if not Path(p).is_file()]
         except TrackaccelError as err:
             same = isinstance(err, InputError) and Path(err.source) == spec.path
             problems.append(err.problem if same else str(err))
             continue
-        for p in external[ss.id]:
-            if not Path(p).is_file():
-                problems.append(f"stage '{ss.id}': input file {p} not found")
+        except OSError as err:  # a path the system rejects (too long, no permission, ...)
+            problems.append(f"stage '{ss.id}': cannot use its input paths: {err.strerror or err}"
+                            f"{' (' + _short(err.filename) + ')' if getattr(err, 'filename', None) else ''}")
+            continue
+        for p in missing:
+            problems.append(f"stage '{ss.id}': input file {_short(p)} not found")
     if problems:
         raise InputError(spec.path, "; ".join(problems))
 
@@ -278,7 +282,10 @@ def run_pipeline(
 
     results: list[StageResult] = []
     upstream: dict[str, StageResult] = {}
-    lock = None if dry_run else _acquire_lock(spec)
+    try:
+        lock = None if dry_run else _acquire_lock(spec)
+    except OSError as err:
+        raise InputError(_short(spec.out_dir), f"cannot write the output folder: {err.strerror or err}") from None
     try:
         for ss in spec.stages:
             st = reg[ss.stage]
@@ -343,6 +350,12 @@ def run_pipeline(
     if not dry_run:
         atomic_write_text(spec.out_dir / "pipeline.json", json.dumps(_jsonable(result.to_dict()), indent=1))
     return result
+
+
+def _short(p: Any, n: int = 120) -> str:
+    """A path for a message: at most ``n`` characters (the middle elided)."""
+    s = str(p)
+    return s if len(s) <= n else s[: n // 2 - 2] + "..." + s[-(n // 2 - 1):]
 
 
 def _acquire_lock(spec: PipelineSpec) -> Path:

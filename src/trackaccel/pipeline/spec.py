@@ -175,7 +175,9 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
             problems.append(f"[pipeline]: unknown key '{key}' (allowed: {', '.join(PIPELINE_KEYS)})")
         elif not isinstance(val, str):
             problems.append(f"[pipeline]: key '{key}' must be a string, got {type(val).__name__} {val!r}")
-    strs = {k: v for k, v in head.items() if isinstance(v, str)}
+        elif "\x00" in val:
+            problems.append(f"[pipeline]: key '{key}' contains a NUL character (\\u0000)")
+    strs = {k: v for k, v in head.items() if isinstance(v, str) and "\x00" not in v}
     root = (path.parent / strs.get("root", ".")).resolve()
     out_dir = (root / strs.get("output", "reports")).resolve()
     executor = strs.get("executor")
