@@ -1,0 +1,70 @@
+"""Helpers of the built-in stages: result tables with provenance, catalog inputs."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from trackaccel.pipeline.stages import StageContext
+
+log = logging.getLogger("trackaccel")
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+def write_table(df: Any, base: Path, meta: dict[str, Any]) -> list[Path]:
+    """Write a polars DataFrame as ``base.parquet`` (provenance in its metadata) and ``base.csv``.
+
+    Parameters
+    ----------
+    df : polars.DataFrame
+    base : Path
+        Output path without suffix.
+    meta : dict
+        JSON-serialisable provenance, stored under the ``trackaccel`` schema-metadata key.
+
+    Returns
+    -------
+    list of Path
+        The two files written.
+    """
+    import pyarrow.parquet as pq
+
+    from trackaccel.cli._common import to_jsonable
+    from trackaccel.fsutil import atomic_path
+
+    base.parent.mkdir(parents=True, exist_ok=True)
+    pq_path, csv_path = base.with_suffix(".parquet"), base.with_suffix(".csv")
+    table = df.to_arrow()
+    md = dict(table.schema.metadata or {})
+    md[b"trackaccel"] = json.dumps(to_jsonable(meta), sort_keys=True).encode()
+    table = table.replace_schema_metadata(md)
+    with atomic_path(pq_path) as tmp:
+        pq.write_table(table, tmp)
+    with atomic_path(csv_path) as tmp:
+        df.write_csv(tmp)
+    return [pq_path, csv_path]
+
+
+def _stage_meta(ctx: StageContext, stage: str, params: dict[str, Any], inputs: list[Path]) -> dict[str, Any]:
+    from trackaccel.provenance import provenance
+
+    prov = provenance([], params, [{"name": stage, "params": params}])
+    from trackaccel.provenance import file_sha256
+
+    prov["inputs"] = [{"path": ctx.rel(p), "sha256": file_sha256(p)} for p in inputs]
+    prov["pipeline"] = ctx.rel(ctx.pipeline.path)
+    return prov
+
+
+def _catalog_files(params: dict[str, Any], ctx: StageContext) -> list[Path]:
+    folder = ctx.path(params["catalog"])
+    files = sorted(folder.glob("*.csv"))
+    if not files:
+        from trackaccel.errors import InputError
+
+        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no catalog tables (*.csv) in {folder}")
+    return files

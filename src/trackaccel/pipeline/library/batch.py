@@ -1,0 +1,72 @@
+"""Stage batch: every run of a recordings folder into one results table (thesis 4.7-4.10)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from trackaccel.pipeline.library._common import _catalog_files
+from trackaccel.pipeline.params import Param
+from trackaccel.pipeline.stages import Stage, StageContext, StageOutput, register
+
+log = logging.getLogger("trackaccel")
+
+
+# ----------------------------------------------------------------------------------------------
+# batch (thesis 4.7-4.10): every run of a recordings folder -> one partitioned results table
+# ----------------------------------------------------------------------------------------------
+_BATCH_PARAMS = {
+    "recordings": Param("path", "raw/recordings", "folder of R<run>.<ext> recordings, R<cal run>_tone.<ext> tones, truths"),
+    "catalog": Param("path", "raw/catalog", "field-test catalog folder (runs, windows, consists, Table 4.2)"),
+    "method": Param("str", None, "integration method (fft, time, quiet, ...); default: the default preset's"),
+    "preset": Param("str", None, "named parameter set (thesis, time-domain, ...); not with 'method'"),
+    "params": Param("table", {}, "overrides of the method's parameters, e.g. { highpass_hz = 5.0 }"),
+    "polarity": Param("int", 1, "-1 if the accelerometers' positive axis points down", choices=(1, -1)),
+    "gain": Param("float", None, "amplifier gain (default 1000)", min=1e-12),
+    "accelerometer_factor": Param("float", None, "accelerometer factor (default: the catalog's, 0.9987)", min=1e-12),
+    "windows": Param("list[str]", None, "only these window letters of each run (default all)"),
+    "plots": Param("bool", False, "one displacement figure per window (many files)"),
+    "folder": Param("str", "batch", "results folder under the output folder"),
+}
+
+
+def _batch_inputs(params: dict[str, Any], ctx: StageContext) -> list[Path]:
+    from trackaccel.errors import InputError
+
+    rec = ctx.path(params["recordings"])
+    if not rec.is_dir():
+        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': recordings folder {rec} not found")
+    files = sorted(p for p in rec.rglob("*") if p.is_file() and not p.name.startswith("."))
+    return files + _catalog_files(params, ctx)
+
+
+def _batch_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
+    from trackaccel.batch import run_batch
+
+    out = ctx.output(params["folder"])
+    res = run_batch(
+        ctx.path(params["recordings"]), catalog=ctx.path(params["catalog"]), out=out, method=params["method"],
+        preset=params["preset"], params=dict(params["params"]) or None, executor=ctx.executor.borrowed(),
+        plots=out / "plots" if params["plots"] else None, polarity=params["polarity"], gain=params["gain"],
+        accelerometer_factor=params["accelerometer_factor"], windows=params["windows"],
+    )
+    files = sorted(p for p in out.rglob("*") if p.is_file() and not p.name.startswith("."))
+    return StageOutput(
+        files=files,
+        values={"results": ctx.rel(out), "csv": ctx.rel(res.csv) if res.csv else None, "manifest": ctx.rel(res.manifest),
+                "rows": res.rows, "runs": res.runs, "processed": res.processed, "up_to_date": res.skipped,
+                "method": res.method, "preset": res.preset},
+        failures=[{"item": ctx.rel(f["file"]), "reason": f["error"]} for f in res.failed],
+    )
+
+
+register(
+    Stage(
+        name="batch",
+        summary="Every run of a recordings folder: day calibration, bogie windows, double integration, one results table (thesis 4.7-4.10)",
+        params=_BATCH_PARAMS,
+        run=_batch_run,
+        inputs=_batch_inputs,
+    )
+)
