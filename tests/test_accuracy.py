@@ -81,8 +81,9 @@ def test_methods_are_registered_with_presets():
 @pytest.fixture(scope="module")
 def cases():
     # three windows: site 1 GM at 100 km/h, site 2 AQMH 4228 at 80 km/h, site 4 AQMH 4247 at 120
-    return [acc_mod.make_case(1, "gm", 100, 1), acc_mod.make_case(2, "aqmh4228", 80, 2),
-            acc_mod.make_case(4, "aqmh4247", 120, 3)]
+    # four vehicles per record (the study uses ten) to keep the tests fast
+    return [acc_mod.make_case(1, "gm", 100, 1, n_vehicles=4), acc_mod.make_case(2, "aqmh4228", 80, 2, n_vehicles=4),
+            acc_mod.make_case(4, "aqmh4247", 120, 3, n_vehicles=4)]
 
 
 def test_thesis_preset_keeps_about_a_fifth(cases):
@@ -108,7 +109,7 @@ def test_default_method_within_bound_and_interval_covers(cases):
 
 
 def test_model_fit_inverse_crime_and_perturbed_model():
-    c = acc_mod.make_case(3, "aqmh4228", 110, 4, noise="low")
+    c = acc_mod.make_case(3, "aqmh4228", 110, 4, noise="low", n_vehicles=4)
     disp, info = mx.model_fit_displacement(
         c.acc, FS, window=c.window, bogies=c.bogies, speed_kmh=110, site=3,
         t_guess_s=tuple(t + 0.02 for t in c.bogie_times_s))

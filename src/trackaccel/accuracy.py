@@ -74,7 +74,7 @@ class Case:
 
 def make_case(site: int, vehicle: str, speed_kmh: float, seed: int, *, noise: str = "realistic",
               chain: ChainParams | None = None, source: str = "beam", kb: float | None = None,
-              zeta_b: float | None = None, n_vehicles: int = 4, calibration_error: float = 0.0) -> Case:
+              zeta_b: float | None = None, n_vehicles: int = 10, calibration_error: float = 0.0) -> Case:
     """Synthesise one study window (see the module docstring).
 
     Parameters
@@ -91,8 +91,9 @@ def make_case(site: int, vehicle: str, speed_kmh: float, seed: int, *, noise: st
     kb, zeta_b : float, optional
         Track of the truth (default the thesis's site stiffness and 24 % damping).
     n_vehicles : int
-        Vehicles in the record (>= 2); the window is between the centres of the last two... of
-        vehicles n-2 and n-1, so the roll-off has seen the earlier bogies.
+        Vehicles in the record (>= 2; default 10, a train like the test consists of 11-13
+        vehicles); the window runs between the centres of the last two, so the roll-off has
+        seen every earlier bogie, and the model fit has the whole train for its one stiffness.
     calibration_error : float [-]
         Relative error of the calibration factor used to turn volts into m/s^2 (0: the true one).
     """
@@ -158,17 +159,23 @@ def _presets() -> dict[str, Any]:
     return PRESETS
 
 
+#: Ballast-stiffness grid of the model fit [N/m] (beam templates: cheap) and a coarser one for the
+#: full model's templates (one simulation per grid point and bogie type).
+KB_GRID = (12e6, 17e6, 24e6, 35e6, 50e6, 70e6)
+KB_GRID_MODEL = (15e6, 25e6, 40e6, 60e6)
+
+
 def _model_fit(perturb_kb: float = 1.0, zeta_b: float | None = None, source: str = "beam",
-               whole_record: bool = True) -> Callable[[Case], float]:
+               whole_record: bool = True, grid: tuple[float, ...] | None = None) -> Callable[[Case], float]:
     """The model fit. ``whole_record``: one ballast stiffness for the whole record (every bogie
     of the train passes the same sleeper), load scales per bogie; else the window alone."""
     from trackaccel.signal.methods_extra import model_fit_displacement
     from trackaccel.signal.peaks import excursions
 
     def run(case: Case) -> float:
-        grid = tuple(k * perturb_kb for k in (12e6, 17e6, 24e6, 35e6, 50e6, 70e6))
+        kbs = tuple(k * perturb_kb for k in (grid or (KB_GRID_MODEL if source == "model" else KB_GRID)))
         w0, w1 = case.window
-        common = dict(speed_kmh=case.speed_kmh, site=case.site, kb_grid=grid, zeta_b=zeta_b,
+        common = dict(speed_kmh=case.speed_kmh, site=case.site, kb_grid=kbs, zeta_b=zeta_b,
                       rolloff_hz=case.chain.rolloff_hz, rolloff_order=case.chain.rolloff_order, source=source)
         if whole_record:
             spec = case.bogies[0]

@@ -26,7 +26,8 @@ def error_figure(rows: list[dict[str, Any]], title: str = "Peak displacement err
     ax1 = fig.add_subplot(2, 1, 1)
     ax2 = fig.add_subplot(2, 1, 2)
     data = [np.clip([100 * r["rel_error"] for r in rows if r["method"] == m], -100, 100) for m in methods]
-    ax1.boxplot(data, vert=False, labels=methods, whis=(2.5, 97.5), showfliers=True)
+    ax1.boxplot(data, vert=False, whis=(2.5, 97.5), showfliers=True)
+    ax1.set_yticks(range(1, len(methods) + 1), methods, fontsize=8)
     ax1.axvline(0, color="k", lw=0.8)
     for x in (-5, 5):
         ax1.axvline(x, color="g", lw=0.8, ls="--")

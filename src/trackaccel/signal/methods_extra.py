@@ -241,6 +241,8 @@ def model_fit_displacement(
     search_s: float = 0.08,
     load_prior: float = 0.15,
     kb_prior: tuple[float, float] = (30e6, 2.0),
+    split_dynamic: bool = True,
+    dynamic_prior: float = 1.0,
     source: str = "beam",
     keep_stages: bool = False,
 ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -286,6 +288,12 @@ def model_fit_displacement(
         Log-normal prior on the ballast stiffness: median and factor of one standard deviation
         (30 MN/m, x/÷ 2: the range of ballast/formation stiffness per rail seat in the
         literature the thesis reviews, and its own 17-43 MN/m). A factor <= 1 turns it off.
+    split_dynamic : bool
+        Where the simulator gives the response in parts (the beam source: constant wheel loads,
+        and the dip's P2 force), fit a scale to each part: the dip's dynamics, the least certain
+        part of any model (dip geometry, contact), then cannot bias the quasi-static estimate.
+    dynamic_prior : float [-]
+        Relative uncertainty of the dynamic part's scale (pulled towards 1); 0 = free.
     source : {"beam", "model"}
         Simulator of the templates.
 
@@ -327,55 +335,71 @@ def model_fit_displacement(
         return out
 
     lam = [0.0, 0.0]  # weights of the load and stiffness priors, set from the noise once (below)
+    wdyn = 1.0 / dynamic_prior**2 if dynamic_prior > 0 else 0.0  # relative to the load prior's
 
-    def solve(A):
-        """Load scales: least squares, pulled towards 1 (the consist's axle loads) by the prior."""
+    def solve(A, kinds):
+        """Scales: least squares, static parts pulled towards 1 (the consist's axle loads) with
+        weight lam, dynamic parts (the dip's force, least certain) with lam * wdyn."""
         if lam[0] == 0:
             return np.linalg.lstsq(A, y, rcond=None)[0]
-        G = A.T @ A + lam[0] * np.eye(A.shape[1])
-        return np.linalg.solve(G, A.T @ y + lam[0] * np.ones(A.shape[1]))
+        w = np.array([lam[0] if k == "static" else lam[0] * wdyn for k in kinds])
+        G = A.T @ A + np.diag(w)
+        return np.linalg.solve(G, A.T @ y + w)
 
     def fit_for_kb(kb):
-        temps = []
-        for spec in specs:
+        comps = []  # (bogie index, kind, band-passed acc template, its first index, disp, its first index)
+        for bi, spec in enumerate(specs):
             r = bogie_response(spec, float(speed_kmh), int(site), float(kb), float(fs), source, zeta_b)
-            a_t = -np.asarray(r.acc)  # responses are positive down; records positive up
-            pad = int(fs)  # room for the roll-off and the band-pass to act before and after
-            a_t = np.r_[np.zeros(pad), a_t, np.zeros(pad)]
-            if hp is not None:
-                a_t = sps.sosfilt(hp, a_t)
-            i_r0 = int(round(r.t[0] * fs)) - pad  # template sample 0 relative to the bogie centre
-            ph = (-i_r0) % dec  # keep the decimated template on the section's decimated grid
-            a_b = _bandpass(a_t, fs, lo, hi)[ph::dec]
-            temps.append((a_b, (i_r0 + ph) // dec, -np.asarray(r.disp), int(round(r.t[0] * fs))))
+            parts = r.parts if (r.parts and split_dynamic) else {"static": (r.disp, r.acc)}
+            for kind, (d_p, a_p) in parts.items():
+                a_t = -np.asarray(a_p)  # responses are positive down; records positive up
+                pad = int(fs)  # room for the roll-off and the band-pass to act before and after
+                a_t = np.r_[np.zeros(pad), a_t, np.zeros(pad)]
+                if hp is not None:
+                    a_t = sps.sosfilt(hp, a_t)
+                i_r0 = int(round(r.t[0] * fs)) - pad  # template sample 0 relative to the bogie centre
+                ph = (-i_r0) % dec  # keep the decimated template on the section's decimated grid
+                a_b = _bandpass(a_t, fs, lo, hi)[ph::dec]
+                comps.append((bi, kind, a_b, (i_r0 + ph) // dec, -np.asarray(d_p), int(round(r.t[0] * fs))))
+        kinds = [c[1] for c in comps]
         ks = [int(round(tg * fs / dec)) for tg in t_guess_s]
+
+        def design(ks):
+            return np.column_stack([place(c[2], ks[c[0]] + c[3], md) for c in comps])
+
         # 1) one common shift of all the bogies (the guesses share the window's error) ...
-        A0 = [place(t[0], k + t[1], md) for t, k in zip(temps, ks)]
-        tot = np.sum(A0, axis=0)
-        c = sps.correlate(y, tot, mode="full", method="fft")
+        tot = design(ks).sum(axis=1)
+        cc = sps.correlate(y, tot, mode="full", method="fft")
         lags = np.arange(-(md - 1), md)
         ok = np.abs(lags * dec / fs) <= search_s
-        shift = int(lags[ok][np.argmax(c[ok])])
+        shift = int(lags[ok][np.argmax(cc[ok])])
         ks = [k + shift for k in ks]
-        A = np.column_stack([place(t[0], k + t[1], md) for t, k in zip(temps, ks)])
-        s = solve(A)
+        A = design(ks)
+        s = solve(A, kinds)
         # 2) ... then each bogie within a quarter of the search, against what the others leave
         for _sweep in range(2):
-            for b, (a_b, i_r0, _, _) in enumerate(temps):
-                others = sum((s[j] * place(temps[j][0], ks[j] + temps[j][1], md)
-                              for j in range(len(specs)) if j != b), np.zeros(md))
-                c = sps.correlate(y - others, a_b, mode="full", method="fft")
-                centre = np.arange(-(a_b.size - 1), md) - i_r0
+            for b in range(len(specs)):
+                mine = [j for j, c in enumerate(comps) if c[0] == b]
+                others = A @ s - sum((s[j] * A[:, j] for j in mine), np.zeros(md))
+                # the bogie's own template with its current scales, on its own (unshifted) axis
+                full0 = comps[mine[0]]
+                n_t = max(comps[j][2].size for j in mine)
+                tmpl = np.zeros(n_t)
+                for j in mine:
+                    tmpl[: comps[j][2].size] += s[j] * comps[j][2] if abs(s[j]) > 1e-6 else comps[j][2]
+                cc = sps.correlate(y - others, tmpl, mode="full", method="fft")
+                centre = np.arange(-(n_t - 1), md) - full0[3]
                 ok = np.abs((centre - ks[b]) * dec / fs) <= search_s / 4
                 if ok.any():
-                    ks[b] = int(centre[ok][np.argmax(c[ok])])
-            A = np.column_stack([place(t[0], k + t[1], md) for t, k in zip(temps, ks)])
-            s = solve(A)
-        pen = lam[0] * np.sum((s - 1) ** 2)
+                    ks[b] = int(centre[ok][np.argmax(cc[ok])])
+            A = design(ks)
+            s = solve(A, kinds)
+        w = np.array([lam[0] if k == "static" else lam[0] * wdyn for k in kinds])
+        pen = float(np.sum(w * (s - 1) ** 2))
         if lam[1]:
             pen += lam[1] * (math.log(kb / kb_prior[0]) / math.log(kb_prior[1])) ** 2
         res = float(np.sqrt((np.sum((y - A @ s) ** 2) + pen) / md))
-        D = np.column_stack([place(t[2], k * dec + t[3], m) for t, k in zip(temps, ks)])
+        D = np.column_stack([place(c[4], ks[c[0]] * dec + c[5], m) for c in comps])
         return res, s, [k * dec / fs for k in ks], D
 
     if load_prior > 0 or kb_prior[1] > 1:

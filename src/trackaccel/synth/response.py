@@ -96,6 +96,9 @@ class Response:
     acc: np.ndarray
     fs: float
     info: dict[str, Any]
+    #: Optional linear parts that sum to (disp, acc): ``{"static": (disp, acc), "dynamic": ...}``
+    #: (beam source: the constant wheel loads, and the P2 force at the dip).
+    parts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
 
 
 def _vehicle(spec: BogieSpec):
@@ -164,35 +167,45 @@ def _beam_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: 
     w2 = math.sqrt(kt / (mu + mt))
     zeta2 = 0.3
     p2_amp = alpha * v * math.sqrt(mu / (mu + mt)) * math.sqrt(kt * mu)
-    F = np.zeros_like(t)
+    F_static = np.zeros_like(t)
+    F_dyn = np.zeros_like(t)
     for xa in xs_axles:
         x = xa + v * t  # axle position relative to the sleeper
-        P = np.full_like(t, P0)
+        share = tr["spacing"] * beta / 2 * _eta(beta * x)
+        F_static += P0 * share
         if p2_amp > 0:
             tau = (x - x_dip) / v
-            on = tau > 0
             wd = w2 * math.sqrt(1 - zeta2**2)
-            P = P + np.where(on, p2_amp * np.exp(-zeta2 * w2 * tau) * np.sin(wd * tau), 0.0)
-        F += P * tr["spacing"] * beta / 2 * _eta(beta * x)
+            F_dyn += np.where(tau > 0, p2_amp * np.exp(-zeta2 * w2 * tau) * np.sin(wd * tau), 0.0) * share
     m, k = tr["m"], tr["kb"]
     c = 2 * tr["zeta_b"] * math.sqrt(k * m)
     # the sleeper oscillator, discretised exactly for a piecewise-linear force (first-order hold),
     # run as two recursive filters from rest (the bogie starts far away: F[0] is ~1e-6 of its peak)
     A = np.array([[0.0, 1.0], [-k / m, -c / m]])
     Bm = np.array([[0.0], [1.0 / m]])
-    out = []
+    filt = []
     for C in (np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])):
         Ad, Bd, Cd, Dd, _ = sps.cont2discrete((A, Bm, C, np.zeros((1, 1))), 1.0 / fs, method="foh")
         num, den = sps.ss2tf(Ad, Bd, Cd, Dd)
-        out.append(sps.lfilter(num[0], den, F - F[0]))
-    disp = out[0] + F[0] / k
-    vel = out[1]
-    acc = (F - c * vel - k * disp) / m
-    disp = disp - disp[0]
+        filt.append((num[0], den))
+
+    def oscillate(F):
+        d = sps.lfilter(*filt[0], F - F[0]) + F[0] / k
+        vel = sps.lfilter(*filt[1], F - F[0])
+        a = (F - c * vel - k * d) / m
+        return d - d[0], a
+
+    d_s, a_s = oscillate(F_static)
+    d_d, a_d = oscillate(F_dyn) if p2_amp > 0 else (np.zeros_like(t), np.zeros_like(t))
+    disp, acc = d_s + d_d, a_s + a_d
+    for arr in (d_s, a_s, d_d, a_d):
+        arr.setflags(write=False)
     info = {"source": "beam", "preset": spec.preset, "axle_load_t": float(veh.axle_load_t),
             "speed_kmh": float(speed_kmh), "site": int(site), "kb_n_per_m": float(kb),
             "zeta_b": float(tr["zeta_b"]), "dip_angle_rad": alpha, "beta_per_m": beta,
             "p2_amplitude_n": p2_amp, "p2_hz": w2 / 2 / math.pi, "sleeper_hz": math.sqrt(k / m) / 2 / math.pi}
+    return Response(t=t, disp=disp, acc=acc, fs=fs, info=info,
+                    parts={"static": (d_s, a_s), "dynamic": (d_d, a_d)} if p2_amp > 0 else None)
     return Response(t=t, disp=disp, acc=acc, fs=fs, info=info)
 
 
