@@ -671,3 +671,49 @@ def test_paths_the_system_rejects_are_one_line_errors(tmp_path):
     r = CliRunner().invoke(main, ["run", str(p), "--dry-run"])
     assert r.exit_code == 2 and "cannot use its input paths: File name too long" in r.stderr
     assert r.stderr.count("\n") == 1 and len(r.stderr) < 400
+
+
+def test_code_closure_follows_imports_not_package_reexports(tmp_path):
+    """The code fingerprint covers the modules a stage can reach through imports (also inside
+    functions, and relative ones), parent packages' own files, and their data folders; not
+    modules it never imports, nor TYPE_CHECKING-only imports."""
+    from trackaccel.pipeline.code import _data_files, module_closure
+
+    pkg = tmp_path / "pkg"
+    (pkg / "templates").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("from pkg import c\n")
+    (pkg / "a.py").write_text("def f():\n    from pkg.b import g\n    return g()\n")
+    (pkg / "b.py").write_text("from . import d\n\ndef g():\n    return d.y\n")
+    (pkg / "c.py").write_text("x = 1\n")
+    (pkg / "d.py").write_text("y = 2\n")
+    (pkg / "t.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg import c\n")
+    (pkg / "templates" / "page.j2").write_text("{{ x }}\n")
+    names = lambda files: sorted(f.name for f in files)  # noqa: E731
+    assert names(module_closure(["pkg.a"], pkg, "pkg")) == ["__init__.py", "a.py", "b.py", "d.py"]
+    assert names(module_closure(["pkg.t"], pkg, "pkg")) == ["__init__.py", "t.py"]
+    assert names(module_closure(["pkg"], pkg, "pkg")) == ["__init__.py", "c.py"]  # asked for: followed
+    assert names(_data_files(module_closure(["pkg.a"], pkg, "pkg"))) == ["page.j2"]
+
+
+def test_code_change_reruns_the_stage(tmp_path):
+    """Editing the code a stage runs reruns it (reason names the file); other stages stay cached."""
+    import importlib.util
+
+    src = tmp_path / "mystage.py"
+    src.write_text("from pathlib import Path\nfrom trackaccel.pipeline.stages import StageOutput\n\n"
+                   "def run(params, ctx):\n    out = ctx.output('x.txt')\n    out.parent.mkdir(parents=True, exist_ok=True)\n"
+                   "    out.write_text('one')\n    return StageOutput(files=[out])\n")
+    spec = importlib.util.spec_from_file_location("mystage_mod", src)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    reg = make_registry()
+    register(Stage("mine", "test stage", {}, mod.run), reg)
+    (tmp_path / "notes.txt").write_text("a b\n")
+    p = tmp_path / "p.toml"
+    p.write_text('[pipeline]\noutput = "out"\n[[stages]]\nstage = "mine"\n[[stages]]\nstage = "count"\nfile = "notes.txt"\n')
+    run_pipeline(p, registry=reg, executor="serial")
+    assert set(_statuses(run_pipeline(p, registry=reg, executor="serial")).values()) == {"cached"}
+    src.write_text(src.read_text() + "\n# a comment is a change of the source too\n")
+    r = run_pipeline(p, registry=reg, executor="serial")
+    assert _statuses(r) == {"mine": "ran", "count": "cached"}
+    assert r.stage("mine").reason.startswith("code changed: ") and "mystage.py" in r.stage("mine").reason

@@ -1,8 +1,9 @@
 """Stage caching: one JSON manifest per stage under ``<output>/.cache/``.
 
 A stage's cache key is the SHA-256 of (stage name, stage version, trackaccel version, its
-parameters, and the SHA-256 of the content of every file it reads: its own inputs outside the
-output folder and every file written by the upstream stages it reads). A stage is *cached* when its
+parameters, the SHA-256 of the content of every file it reads: its own inputs outside the output
+folder and every file written by the upstream stages it reads, and the SHA-256 of the source of
+every trackaccel module its function can reach: :mod:`trackaccel.pipeline.code`). A stage is *cached* when its
 manifest holds the same key and every file the manifest lists still exists with the recorded
 SHA-256; otherwise it runs again. Because the key depends on file contents, changing a parameter
 or an input file reruns that stage and then exactly those downstream stages whose inputs changed.
@@ -26,7 +27,7 @@ from trackaccel.provenance import file_sha256
 
 log = logging.getLogger("trackaccel")
 
-MANIFEST_FORMAT = 1
+MANIFEST_FORMAT = 2
 
 
 @dataclass
@@ -50,6 +51,8 @@ class Manifest:
         Items the stage could not process.
     seconds : float
         Wall time of the run that made the manifest.
+    code : dict
+        ``{source file: sha256}`` of the code the stage ran.
     """
 
     stage_id: str
@@ -61,6 +64,7 @@ class Manifest:
     values: dict[str, Any] = field(default_factory=dict)
     failures: list[dict[str, str]] = field(default_factory=list)
     seconds: float = 0.0
+    code: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -74,6 +78,7 @@ class Manifest:
             "values": self.values,
             "failures": self.failures,
             "seconds": self.seconds,
+            "code": self.code,
         }
 
     @classmethod
@@ -88,6 +93,7 @@ class Manifest:
             values=dict(d.get("values", {})),
             failures=list(d.get("failures", [])),
             seconds=float(d.get("seconds", 0.0)),
+            code=dict(d.get("code", {})),
         )
 
 
@@ -101,11 +107,13 @@ def cache_key(
     params: dict[str, Any],
     inputs: list[dict[str, str]],
     trackaccel_version: str | None = None,
+    code: dict[str, str] | None = None,
 ) -> str:
-    """SHA-256 (hex) over the stage identity, its parameters and its input file hashes.
+    """SHA-256 (hex) over the stage identity, its parameters, its input file hashes and code.
 
     ``inputs`` is a list of ``{"path", "sha256"}``; it is sorted by path first, so the order in
-    which a stage lists its inputs does not matter.
+    which a stage lists its inputs does not matter. ``code`` is ``{source file: sha256}`` of the
+    code the stage runs (:func:`trackaccel.pipeline.code.code_files`).
     """
     if trackaccel_version is None:
         from trackaccel import __version__ as trackaccel_version
@@ -116,6 +124,7 @@ def cache_key(
             "trackaccel": trackaccel_version,
             "params": params,
             "inputs": sorted(({"path": i["path"], "sha256": i["sha256"]} for i in inputs), key=lambda d: d["path"]),
+            "code": dict(sorted((code or {}).items())),
         }
     )
     return hashlib.sha256(blob.encode()).hexdigest()

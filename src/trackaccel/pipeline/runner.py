@@ -25,6 +25,7 @@ from trackaccel.errors import InputError, ParameterError, TrackaccelError
 from trackaccel.executor import Executor, get_executor
 from trackaccel.fsutil import atomic_write_text
 from trackaccel.pipeline import cache
+from trackaccel.pipeline.code import code_files
 from trackaccel.pipeline.spec import PipelineSpec, parse_pipeline
 from trackaccel.pipeline.stages import Stage, StageContext, StageOutput, default_registry
 from trackaccel.provenance import file_sha256, provenance
@@ -302,7 +303,8 @@ def run_pipeline(
             else:
                 ext = [{"path": rel(p), "sha256": file_sha256(p)} for p in external[ss.id]]
                 res.inputs = ext + _upstream_inputs(st, ss.params, upstream)
-                res.key = cache.cache_key(st.name, st.version, ss.params, res.inputs)
+                code = code_files(st.run)
+                res.key = cache.cache_key(st.name, st.version, ss.params, res.inputs, code=code)
                 cached_reason = "forced (--force)" if force else None
                 m = None
                 if not force:
@@ -310,7 +312,7 @@ def run_pipeline(
                     if m is None:
                         cached_reason = "no cache"
                     elif m.key != res.key:
-                        cached_reason = _why_changed(m, ss.params, res.inputs)
+                        cached_reason = _why_changed(m, ss.params, res.inputs, code)
                     else:
                         cached_reason = cache.outputs_intact(m, resolve)
                 if cached_reason is None and m is not None:
@@ -322,7 +324,7 @@ def run_pipeline(
                 else:
                     res.reason = cached_reason or ""
                     log.info("stage %s: running (%s)", ss.id, res.reason)
-                    _run_stage(st, ss, spec, upstream, lazy, res, rel)
+                    _run_stage(st, ss, spec, upstream, lazy, res, rel, code)
             if res.status == RAN:
                 log.info("stage %s: ran in %.2f s", ss.id, res.seconds)
             else:
@@ -395,7 +397,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _why_changed(m: cache.Manifest, params: dict[str, Any], inputs: list[dict[str, str]]) -> str:
+def _why_changed(m: cache.Manifest, params: dict[str, Any], inputs: list[dict[str, str]], code: dict[str, str]) -> str:
     if m.params != params:
         keys = sorted(k for k in set(m.params) | set(params) if m.params.get(k) != params.get(k))
         return "parameters changed: " + ", ".join(keys) if keys else "parameters changed"
@@ -405,10 +407,14 @@ def _why_changed(m: cache.Manifest, params: dict[str, Any], inputs: list[dict[st
     if changed:
         more = f" (+{len(changed) - 3} more)" if len(changed) > 3 else ""
         return "inputs changed: " + ", ".join(changed[:3]) + more
-    return "code version changed"
+    edited = sorted(f for f in set(m.code) | set(code) if m.code.get(f) != code.get(f))
+    if edited:
+        more = f" (+{len(edited) - 3} more)" if len(edited) > 3 else ""
+        return "code changed: " + ", ".join(edited[:3]) + more
+    return "stage or trackaccel version changed"
 
 
-def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResult, rel) -> None:
+def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResult, rel, code) -> None:
     # a stage sees only the upstream stages its cache key covers, so what it reads is what it hashed
     reads = set(st.upstream_read(ss.params))
     visible = {k: v for k, v in upstream.items() if v.stage in reads}
@@ -441,7 +447,7 @@ def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResu
             spec.cache_dir,
             cache.Manifest(
                 stage_id=ss.id, stage=st.name, key=res.key, params=ss.params, inputs=res.inputs,
-                files=res.files, values=res.values, failures=res.failures, seconds=res.seconds,
+                files=res.files, values=res.values, failures=res.failures, seconds=res.seconds, code=code,
             ),
         )
     except TrackaccelError as err:
