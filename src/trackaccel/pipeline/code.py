@@ -67,17 +67,11 @@ def _imports_of(path: Path, mtime_ns: int, size: int, root: Path, package: str) 
     me = _module_name(path, root, package)
     pkg = me if path.name == "__init__.py" else me.rpartition(".")[0]
     found: set[str] = set()
-    skip: set[int] = set()
-    for node in ast.walk(tree):  # imports under `if TYPE_CHECKING:` never run
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            skip.update(id(n) for n in ast.walk(node))
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
+    for node in _import_statements(tree.body):
         if isinstance(node, ast.Import):
             for a in node.names:
                 found.add(a.name)
-        elif isinstance(node, ast.ImportFrom):
+        else:
             if node.level:  # relative import
                 base = pkg.split(".")[: len(pkg.split(".")) - (node.level - 1)]
                 mod = ".".join([*base, node.module] if node.module else base)
@@ -89,6 +83,27 @@ def _imports_of(path: Path, mtime_ns: int, size: int, root: Path, package: str) 
                 sub = f"{mod}.{a.name}"
                 found.add(sub if _module_file(sub, root, package) is not None else mod)
     return tuple(sorted(n for n in found if n == package or n.startswith(package + ".")))
+
+
+def _import_statements(body: list[ast.stmt]):
+    """Every import statement in a statement list, at any depth (functions, classes, try, with),
+    skipping the bodies of ``if TYPE_CHECKING:`` (they never run). Statements only: expressions
+    cannot hold imports, so this is much faster than :func:`ast.walk`."""
+    for node in body:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+            continue
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            yield from _import_statements(node.orelse)
+            continue
+        for name in ("body", "orelse", "finalbody"):
+            sub = getattr(node, name, None)
+            if isinstance(sub, list):
+                yield from _import_statements(sub)
+        for h in getattr(node, "handlers", ()) or ():
+            yield from _import_statements(h.body)
+        for c in getattr(node, "cases", ()) or ():
+            yield from _import_statements(c.body)
 
 
 def module_closure(start: list[str], root: Path | None = None, package: str = PACKAGE) -> list[Path]:
