@@ -22,6 +22,19 @@ def _text(result) -> str:
     counts = ", ".join(f"{n} {k}" for k, n in d["counts"].items() if n)
     lines.append(f"{counts or 'nothing to do'}; executor {d['executor'].get('spec')}; {d['wall_time_s']:.2f} s")
     if not result.dry_run:
+        main = []
+        for s in result.stages:
+            v, items = s.values, []
+            for key in ("table", "csv", "index"):
+                if isinstance(v.get(key), str):
+                    items.append(v[key])
+            figs = v.get("figures")
+            if isinstance(figs, list) and figs:
+                items.append(f"{len(figs)} figures ({figs[0]}, ...)" if len(figs) > 1 else figs[0])
+            if items:
+                main.append(f"  {s.id:<{w}}  {', '.join(items)}")
+        if main:
+            lines += ["main outputs:", *main]
         lines.append(f"outputs in {d['output_dir']} (run record: pipeline.json)")
     return "\n".join(lines)
 
