@@ -171,3 +171,24 @@ def test_local_pool_recovers_after_a_worker_dies():
         out = ex.map(functools.partial(os._exit), [3], return_exceptions=True)
         assert isinstance(out[0], Failure) and isinstance(out[0].error, BrokenProcessPool)
         assert ex.map(abs, [-1, -2]) == [1, 2]
+
+
+def _fail_at(x: float) -> float:
+    """Sleeps so that later items finish first; fails for negative input."""
+    import time
+
+    time.sleep(0.2 if x == -1.0 else 0.0)
+    if x < 0:
+        raise ValueError(f"negative item {x}")
+    return x
+
+
+@pytest.mark.parametrize("spec", ["serial", "local", "dask"])
+def test_first_failure_in_input_order_is_raised(spec, dask_threads):
+    """Item 1 fails slowly, item 3 fails at once: every executor raises item 1's error, as a
+    serial loop would, not whichever failure happened to arrive first."""
+    ex = dask_threads if spec == "dask" else get_executor(spec, workers=2)
+    with pytest.raises(ValueError, match=r"negative item -1\.0"):
+        ex.map(_fail_at, [0.0, -1.0, 2.0, -3.0, 4.0])
+    if ex is not dask_threads:
+        ex.close()

@@ -124,9 +124,10 @@ class Executor:
         desc : str
             Label of the progress bar (shown on stderr when it is a terminal).
         return_exceptions : bool
-            False (default): the first exception raised by ``fn`` (in input order of the failing
-            items) propagates, after the remaining work is cancelled. True: each failing item's
-            result is a :class:`Failure` with its index and exception, and the rest go on.
+            False (default): the exception of the first failing item in input order propagates
+            (as a serial loop would raise it: the items before it are finished, those after it
+            cancelled where they have not started). True: each failing item's result is a
+            :class:`Failure` with its index and exception, and the rest go on.
 
         Returns
         -------
@@ -241,8 +242,18 @@ class LocalPoolExecutor(Executor):
                 else:
                     errors[i] = err
                     if not return_exceptions:
-                        for other in futures:
-                            other.cancel()
+                        # as serial would: the first failing item in input order is raised, so
+                        # drop the items after it and let the ones before it finish
+                        from concurrent.futures import wait
+
+                        for other, j in futures.items():
+                            if j > i:
+                                other.cancel()
+                        earlier = [f for f, j in futures.items() if j < i]
+                        wait(earlier)
+                        for f in earlier:
+                            if not f.cancelled() and f.exception() is not None:
+                                errors[futures[f]] = f.exception()
                         break
                 bar.update(1)
         if any(isinstance(e, BrokenProcessPool) for e in errors.values()):
@@ -339,14 +350,20 @@ class DaskExecutor(Executor):
                     i = index[fut.key]
                     if fut.status == "error":
                         errors[i] = fut.exception()
-                        if not return_exceptions:
-                            break
                     elif fut.status == "cancelled":
                         errors[i] = RuntimeError(f"item {i} was cancelled by the Dask cluster")
-                        if not return_exceptions:
-                            break
                     else:
                         results[i] = fut.result()
+                    if i in errors and not return_exceptions:
+                        # as serial would: raise the first failing item in input order
+                        from distributed import wait
+
+                        self._client.cancel(futures[i + 1:])
+                        wait(futures[:i])
+                        for j, f in enumerate(futures[:i]):
+                            if f.status == "error":
+                                errors[j] = f.exception()
+                        break
                     bar.update(1)
         finally:
             if errors and not return_exceptions:
