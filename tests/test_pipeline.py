@@ -717,3 +717,21 @@ def test_code_change_reruns_the_stage(tmp_path):
     r = run_pipeline(p, registry=reg, executor="serial")
     assert _statuses(r) == {"mine": "ran", "count": "cached"}
     assert r.stage("mine").reason.startswith("code changed: ") and "mystage.py" in r.stage("mine").reason
+
+
+def test_cli_list_stages_matches_the_registry():
+    from trackaccel.pipeline import KNOWN_STAGES, default_registry
+
+    r = CliRunner().invoke(main, ["run", "--list-stages", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.stdout)
+    assert [row["stage"] for row in rows] == list(KNOWN_STAGES)
+    reg = default_registry()
+    for row in rows:
+        assert row["available"] is (row["stage"] in reg)
+        if row["available"]:
+            assert [k["key"] for k in row["keys"]] == list(reg[row["stage"]].params)
+    text = CliRunner().invoke(main, ["run", "--list-stages"]).stdout
+    assert "process: Displacement" in text and "highpass_hz" in text
+    r = CliRunner().invoke(main, ["run"])
+    assert r.exit_code == 2 and "give a PIPELINE file" in r.stderr

@@ -39,8 +39,44 @@ def _text(result) -> str:
     return "\n".join(lines)
 
 
+def _stages_table() -> list[dict]:
+    from trackaccel.pipeline import KNOWN_STAGES, default_registry
+
+    reg = default_registry()
+    out = []
+    for name in KNOWN_STAGES:
+        st = reg.get(name)
+        if st is None:
+            out.append({"stage": name, "available": False})
+            continue
+        out.append({
+            "stage": name, "available": True, "summary": st.summary, "needs": list(st.needs),
+            "uses": list(st.uses),
+            "keys": [{"key": k, "kind": p.kind, "required": p.required,
+                      "default": None if p.required else p.default, "choices": list(p.choices) if p.choices else None,
+                      "help": p.help} for k, p in st.params.items()],
+        })
+    return out
+
+
+def _stages_text(rows: list[dict]) -> str:
+    lines = []
+    for r in rows:
+        if not r["available"]:
+            lines.append(f"{r['stage']}: not available in this version")
+            continue
+        dep = "".join([f"; needs {', '.join(r['needs'])}" if r["needs"] else "",
+                       f"; reads {', '.join(r['uses'])} if present" if r["uses"] else ""])
+        lines.append(f"{r['stage']}: {r['summary']}{dep}")
+        for k in r["keys"]:
+            d = "required" if k["required"] else f"default {k['default']!r}"
+            ch = f"; one of {', '.join(map(repr, k['choices']))}" if k["choices"] else ""
+            lines.append(f"    {k['key']:<22} {k['kind']:<11} {d}{ch}: {k['help']}")
+    return "\n".join(lines)
+
+
 @click.command("run")
-@click.argument("pipeline", type=click.Path(dir_okay=False, path_type=str))
+@click.argument("pipeline", required=False, type=click.Path(dir_okay=False, path_type=str))
 @click.option(
     "--executor",
     "executor",
@@ -53,8 +89,10 @@ def _text(result) -> str:
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Workers for local / dask-local (default: CPU count).")
 @click.option("--force", is_flag=True, help="Run every stage, ignoring the cache.")
 @click.option("--dry-run", is_flag=True, help="Validate the pipeline and show what would run; write nothing.")
+@click.option("--list-stages", is_flag=True, help="List every stage with its keys, types and defaults, and exit.")
 @json_option
-def run(pipeline: str, executor: str | None, workers: int | None, force: bool, dry_run: bool, as_json: bool) -> None:
+def run(pipeline: str | None, executor: str | None, workers: int | None, force: bool, dry_run: bool,
+        list_stages: bool, as_json: bool) -> None:
     """Run the stages of a PIPELINE file (TOML) in order.
 
     The whole file is checked first (unknown stage or key, wrong type, missing input files: one
@@ -69,11 +107,18 @@ def run(pipeline: str, executor: str | None, workers: int | None, force: bool, d
       trackaccel run pipelines/quick.toml --force --json
       trackaccel run pipelines/thesis.toml --executor dask-local --workers 2
       trackaccel run pipelines/thesis.toml --executor dask://10.0.0.5:8786
+      trackaccel run --list-stages                      # every stage and its keys
 
     Progress: a bar per batch of independent work on stderr; `trackaccel -v run ...` also logs
     each stage as it starts and ends. The pipeline format, every stage and its keys:
     docs/pipelines.md.
     """
+    if list_stages:
+        rows = _stages_table()
+        emit(rows, as_json, lambda: _stages_text(rows))
+        return
+    if pipeline is None:
+        raise click.UsageError("give a PIPELINE file (e.g. pipelines/thesis.toml), or --list-stages")
     from trackaccel.pipeline.runner import run_pipeline
 
     result = run_pipeline(pipeline, executor=executor, workers=workers, force=force, dry_run=dry_run)
