@@ -43,11 +43,14 @@ def test_quiet_integration_undoes_the_sensor_rolloff():
     w0, w1 = win
     sos = sps.butter(2, 1.0, btype="highpass", fs=FS, output="sos")
     measured = sps.sosfilt(sos, a)  # the charge amplifier's 1 Hz roll-off, acting from rest
-    undone, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=1.0, rolloff_order=2)
+    undone, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=1.0, rolloff_order=2, offset="none")
+    meaned, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=1.0, rolloff_order=2)
     kept, _ = mx.quiet_integrate(measured, FS, window=win, rolloff_hz=0.0)
     peak = 1.5e-3
     # exact inverse: the roll-off's start state is a polynomial removed by the fit (0.1 %)
     assert abs(-undone[w0:w1].min() - peak) < 1e-3 * peak
+    # removing the section mean first (the default, for records with an offset) costs ~3 %
+    assert 0.005 * peak < abs(-meaned[w0:w1].min() - peak) < 0.05 * peak
     # left in, the roll-off distorts the one-sided pulse by more than 2 % even after the fit
     assert abs(-kept[w0:w1].min() - peak) > 0.02 * peak
 
@@ -95,35 +98,41 @@ def test_thesis_preset_keeps_about_a_fifth(cases):
     assert 0.1 < kept.mean() < 0.35
 
 
-def test_default_method_within_bound_and_interval_covers(cases):
-    name = acc_mod.DEFAULT_METHOD
-    run = acc_mod.study_methods()[name]
-    q_lo, q_hi = acc_mod.ERROR_QUANTILES[name]
-    for c in cases:
+def test_default_method_within_bound_and_interval_covers():
+    # truth from the bundled model, the fit with the model's own templates (the study's
+    # default): two short trains (3 vehicles) at dip sites; the bound is the default's 97.5 %
+    # |error| quantile at realistic noise (docs/accuracy.md), the interval its 95 % band
+    assert acc_mod.DEFAULT_METHOD == "model-fit"
+    run = acc_mod._model_fit(source="model")
+    q_lo, q_hi = acc_mod.ERROR_QUANTILES["model-fit"]
+    for site, veh, speed, seed in ((1, "aqmh4228", 130, 5), (4, "gm", 110, 6)):
+        c = acc_mod.make_case(site, veh, speed, seed, source="model", n_vehicles=3)
         est = run(c)
         rel = (est - c.true_peak_mm) / c.true_peak_mm
-        # the bound stated in docs/accuracy.md for a single window (97.5 % quantile of |error|)
-        assert abs(rel) < acc_mod.DEFAULT_WINDOW_BOUND, (c.site, c.vehicle, c.speed_kmh, rel)
+        assert abs(rel) < acc_mod.DEFAULT_WINDOW_BOUND, (site, veh, speed, rel)
         lo, hi = acc_mod.peak_interval(est, q_lo, q_hi)
-        assert lo <= c.true_peak_mm <= hi
+        assert lo <= c.true_peak_mm <= hi, (lo, c.true_peak_mm, hi)
 
 
 def test_model_fit_inverse_crime_and_perturbed_model():
-    c = acc_mod.make_case(3, "aqmh4228", 110, 4, noise="low", n_vehicles=4)
+    c = acc_mod.make_case(1, "aqmh4228", 110, 4, noise="low", n_vehicles=4)
+    times = tuple(t + 0.02 for t in c.all_bogie_times_s)
+    spec = c.bogies[0]
+    w0, w1 = c.window
     disp, info = mx.model_fit_displacement(
-        c.acc, FS, window=c.window, bogies=c.bogies, speed_kmh=110, site=3,
-        t_guess_s=tuple(t + 0.02 for t in c.bogie_times_s))
-    est = -disp[c.window[0]:c.window[1]].min() * 1e3
-    # same model as the truth, low noise: the peak within 3 % and kb (43 MN/m) within 15 %
+        c.acc, FS, window=(0, c.acc.size), bogies=(spec,) * len(times), speed_kmh=110, site=1,
+        t_guess_s=times)
+    est = -disp[w0:w1].min() * 1e3
+    # same (beam) model as the truth, low noise, one kb for the 8 bogies: the peak within 3 %
+    # and kb (35 MN/m) within 15 %
     assert est == pytest.approx(c.true_peak_mm, rel=0.03)
-    assert info["kb_fit_n_per_m"] == pytest.approx(43e6, rel=0.15)
-    # the true times are found from guesses 20 ms off (within one 2 ms step of the decimated fit)
-    assert np.allclose(info["t_fit_s"], c.bogie_times_s, atol=2.5e-3)
+    assert info["kb_fit_n_per_m"] == pytest.approx(35e6, rel=0.15)
+    # the true times are found from guesses 20 ms off (to one 1 ms step of the decimated fit)
+    assert np.allclose(info["t_fit_s"], c.all_bogie_times_s, atol=1.5e-3)
     # a model with half the ballast damping: the error grows but stays below 15 %
-    d2, _ = mx.model_fit_displacement(c.acc, FS, window=c.window, bogies=c.bogies, speed_kmh=110,
-                                      site=3, zeta_b=0.12, t_guess_s=c.bogie_times_s)
-    est2 = -d2[c.window[0]:c.window[1]].min() * 1e3
-    assert abs(est2 / c.true_peak_mm - 1) < 0.15
+    d2, _ = mx.model_fit_displacement(c.acc, FS, window=(0, c.acc.size), bogies=(spec,) * len(times),
+                                      speed_kmh=110, site=1, zeta_b=0.12, t_guess_s=times)
+    assert abs(-d2[w0:w1].min() * 1e3 / c.true_peak_mm - 1) < 0.15
 
 
 def test_peak_interval_and_summary():

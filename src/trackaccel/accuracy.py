@@ -267,9 +267,22 @@ def run_study(sites: Iterable[int] = SITES, vehicles: Iterable[str] = tuple(VEHI
 # intervals
 # ----------------------------------------------------------------------------------------------
 
-#: Empirical 2.5 % and 97.5 % quantiles of the relative peak error of each method at realistic
-#: noise, from the study in docs/accuracy.md (filled from the committed study table).
-ERROR_QUANTILES: dict[str, tuple[float, float]] = {}
+#: Empirical 2.5 % and 97.5 % quantiles of the relative peak error of each method (registry
+#: names) at realistic noise, truth from the bundled model: docs/accuracy.md and
+#: docs/accuracy/model-realistic/summary.csv (48 windows). ``quiet`` and ``fft-inverse`` have
+#: none: their lower quantile is -100 % (an interval without an upper end).
+ERROR_QUANTILES: dict[str, tuple[float, float]] = {
+    "thesis": (-0.948, -0.634),
+    "fft-low": (-0.591, 4.852),
+    "model-fit": (-0.077, 0.285),
+}
+
+#: The recommended default method (docs/accuracy.md): the model fit, with the full model's
+#: templates and one ballast stiffness per run record.
+DEFAULT_METHOD = "model-fit"
+#: Largest relative error of a single window expected of the default (its 97.5 % |error|
+#: quantile at realistic noise, rounded up).
+DEFAULT_WINDOW_BOUND = 0.30
 
 
 def peak_interval(peak_mm: float, q_lo: float, q_hi: float) -> tuple[float, float]:

@@ -81,6 +81,7 @@ def quiet_integrate(
     rolloff_hz: float = 1.0,
     rolloff_order: int = 2,
     poly_degree: int | None = None,
+    offset: str = "mean",
     keep_stages: bool = False,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Displacement by double integration constrained to zero over the section's quiet ends.
@@ -105,6 +106,13 @@ def quiet_integrate(
         roll-off: its start state, initial velocity and displacement; without the correction the
         cubic also takes up part of the roll-off's distortion). Two short stretches fix value and slope at each end, so a degree above 3
         is not identifiable (``(t^2 - 1)^2`` vanishes there with its slope).
+    offset : {"mean", "none"}
+        ``mean``: remove the section's mean acceleration first (needed when the record still
+        carries the tape's DC offset). Undoing the roll-off turns any residual offset e into a
+        quartic ``e omega^2 t^4 / 24`` that the end constraints cannot see, so the mean (which
+        is not exactly the offset under a roll-off) costs about 3 % on a 0.8 s window.
+        ``none``: the offset was removed beforehand (e.g. from the quiet stretch before the
+        train); then the inverse is exact.
     keep_stages : bool
 
     Returns
@@ -129,7 +137,9 @@ def quiet_integrate(
     deg = 3 if poly_degree is None else int(poly_degree)
     if not 0 <= deg <= 8:
         raise ParameterError(f"poly_degree must be 0-8, got {deg}")
-    a = acc[start:stop] - acc[start:stop].mean()  # offset: the section starts and ends at rest
+    if offset not in ("mean", "none"):
+        raise ParameterError(f"offset must be 'mean' or 'none', got {offset!r}")
+    a = acc[start:stop] - (acc[start:stop].mean() if offset == "mean" else 0.0)
     a_true = undo_rolloff(a, fs, rolloff_hz, rolloff_order) if rolloff_hz else a
     dt = 1.0 / fs
     v = cumulative_trapezoid(a_true, dx=dt, initial=0.0)
