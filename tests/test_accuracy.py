@@ -4,8 +4,6 @@ trackaccel.accuracy). Few, short windows: the full study is `trackaccel accuracy
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from scipy import signal as sps

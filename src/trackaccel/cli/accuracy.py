@@ -41,11 +41,12 @@ def accuracy(noise, speeds, sites, vehicles, seeds, source, out_dir, plot_path, 
       trackaccel accuracy --plot reports/accuracy/errors.png
       trackaccel accuracy --noise low --speeds 80,110 --sites 1 --json
     """
+    from pathlib import Path
+
     import polars as pl
 
     from trackaccel.accuracy import VEHICLES, run_study
     from trackaccel.fsutil import atomic_path, atomic_write_text
-    from pathlib import Path
 
     sp = _floats(speeds)
     st = tuple(int(x) for x in _floats(sites))

@@ -200,8 +200,8 @@ def fft_inverse_integrate(
     """
     if reg <= 0:
         raise ParameterError(f"reg must be > 0, got {reg}")
-    from trackaccel.signal.integrate import _prepare, flat_region
     from trackaccel.signal.filters import highpass_gain_zero_phase
+    from trackaccel.signal.integrate import _prepare, flat_region
 
     a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend)
     spec = np.fft.rfft(padded)

@@ -149,7 +149,7 @@ def plan_run(catalog, run: int) -> RunPlan:
     kc = np.array([centres[i] for i in known])
     step = float(np.mean(np.diff(kc) / np.diff(ki))) if len(known) > 1 else 0.6
     bogies: list[PlacedBogie] = []
-    for i, (row, sid) in enumerate(zip(cons, ids)):
+    for i, (row, sid) in enumerate(zip(cons, ids, strict=True)):
         preset, load, kind = vehicle_model(row)
         if sid == "18" or (row.get("vehicle_class") == "AQYY"):
             if not artic:

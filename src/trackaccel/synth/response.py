@@ -217,8 +217,8 @@ def _beam_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: 
 def _model_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs: float,
                     zeta_b: float | None = None) -> Response:
     try:
-        from trackaccel.model.simulate import simulate
         from trackaccel.model.params import DefectParams, ModelParams, RunParams, TrackParams
+        from trackaccel.model.simulate import simulate
     except (ImportError, AttributeError) as exc:  # pragma: no cover - depends on the model landing
         raise ModelError(f"the model source needs trackaccel.model.simulate ({exc}); use source='beam'") from None
     from scipy.interpolate import CubicSpline
@@ -235,8 +235,7 @@ def _model_response(spec: BogieSpec, speed_kmh: float, site: int, kb: float, fs:
     t_c = t_m[0] + (x_sleeper - veh.axs / 2 - x_trail0) / v
     t_rel = t_m - t_c
     t = np.arange(math.ceil(t_rel[0] * fs), math.floor(t_rel[-1] * fs) + 1) / fs
-    cs = CubicSpline(t_rel, v_m)
-    vel = cs(t)
+    cs = CubicSpline(t_rel, v_m)  # velocity; its derivative is the acceleration
     acc = cs.derivative()(t)
     disp = np.interp(t, t_rel, d_m)
     disp = disp - disp[0]
