@@ -22,13 +22,16 @@ def _floats(text: str) -> tuple[float, ...]:
 @click.option("--vehicles", default="gm,aqmh4228,aqmh4247", show_default=True)
 @click.option("--seeds", type=int, default=1, show_default=True, help="Noise realisations per case.")
 @click.option("--source", type=click.Choice(["beam", "model"]), default="beam", show_default=True,
-              help="Simulator of the truth (model-fit templates use the same: the inverse crime).")
+              help="Simulator of the truth: the fast closed-form beam or the bundled model.")
+@click.option("--templates", type=click.Choice(["beam", "model"]), default=None,
+              help="Simulator of the model fit's templates (default: the truth's, an inverse crime "
+                   "the docs discuss; 'beam' on a 'model' truth measures model error).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=str), default="reports/accuracy",
               show_default=True, help="Folder for accuracy.parquet, accuracy.csv, summary.csv, summary.md.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="Write the error figure (PNG).")
 @json_option
-def accuracy(noise, speeds, sites, vehicles, seeds, source, out_dir, plot_path, as_json):
+def accuracy(noise, speeds, sites, vehicles, seeds, source, templates, out_dir, plot_path, as_json):
     """Compare every displacement method with the SYNTHETIC ground truth.
 
     Each case is a bogie-pair window (mid vehicle to mid vehicle) of four identical vehicles at
@@ -40,12 +43,13 @@ def accuracy(noise, speeds, sites, vehicles, seeds, source, out_dir, plot_path, 
     Examples:
       trackaccel accuracy --plot reports/accuracy/errors.png
       trackaccel accuracy --noise low --speeds 80,110 --sites 1 --json
+      trackaccel accuracy --source model --speeds 60,80,110,130 --out docs/accuracy/model-realistic
     """
     from pathlib import Path
 
     import polars as pl
 
-    from trackaccel.accuracy import VEHICLES, run_study
+    from trackaccel.accuracy import VEHICLES, run_study, study_methods
     from trackaccel.fsutil import atomic_path, atomic_write_text
 
     sp = _floats(speeds)
@@ -60,6 +64,7 @@ def accuracy(noise, speeds, sites, vehicles, seeds, source, out_dir, plot_path, 
     if seeds < 1:
         raise ParameterError("--seeds must be >= 1")
     res = run_study(st, vs, sp, seeds=tuple(range(1, seeds + 1)), noise=noise, source=source,
+                    methods=study_methods(templates or source),
                     progress=lambda it: progress(it, desc="accuracy", total=len(it)))
     out = Path(out_dir)
     df = pl.DataFrame(res.rows)
