@@ -73,7 +73,7 @@ def synth(runs, all_runs, seed, noise, out_dir, tones, source, catalog_path, tim
         lines = [f"SYNTHETIC recordings (seed {seed}, noise {noise}, source {source}) in {out_dir}:"]
         for f in results:
             extra = f", true peak {f['peak_true_mm']:.3f} mm" if f["peak_true_mm"] is not None else ""
-            lines.append(f"  {f['path']}: {f['kind']} run {f['run']}, {f['n_samples']} samples, "
+            lines.append(f"  {f['path']}: {'recording' if f['kind'] == 'run' else 'tone'} of run {f['run']}, {f['n_samples']} samples, "
                          f"true factor {f['true_factor']:.2f} m/s^2/V{extra}")
         for f in failed:
             lines.append(f"  FAILED run {f['run']}: {f['error']}")
