@@ -456,5 +456,10 @@ PRESETS.setdefault("fft-low", {"method": "fft", "detrend": "endpoints", "taper":
 PRESETS.setdefault("fft-inverse", {"method": "fft-inverse", "taper": 2000, "pad": 32000, "rolloff_hz": 1.0,
                                    "rolloff_order": 2, "reg": 0.05, "highpass_hz": 0.5, "order": 4})
 PRESETS.setdefault("quiet", {"method": "quiet", "quiet_s": 0.03, "rolloff_hz": 1.0, "rolloff_order": 2})
+#: The recommended default (docs/accuracy.md): needs the context bogies, speed_kmh, site and
+#: t_guess_s; call it on the whole run record so one stiffness serves every bogie.
+PRESETS.setdefault("model-fit", {"method": "model-fit", "source": "model", "kb_grid": (15e6, 25e6, 40e6, 60e6),
+                                 "band_hz": (2.0, 30.0), "load_prior": 0.15, "kb_prior": (30e6, 2.0),
+                                 "rolloff_hz": 1.0, "rolloff_order": 2})
 
 _unused = fft_double_integrate
