@@ -72,10 +72,17 @@ def main(verbose: int) -> None:
     settlement.
 
     \b
-    A typical session:
-      trackaccel ingest raw/records/*.txt --out store/      # text/.mat/CSV -> Parquet
-      trackaccel calibrate raw/records/R85_tone.txt --json  # factor from the 1 V RMS tone
-      trackaccel process store/R97.parquet --calibration cal.json --plot r97.png
+    A typical session (the files named are shipped in raw/):
+      trackaccel ingest raw/records/*.txt --out store/            # text/.mat/CSV -> Parquet
+      trackaccel calibrate raw/records/R85_tone.txt --out cal.json  # factor from the 1 V RMS tone
+      trackaccel process store/R97Z.parquet --calibration cal.json --plot r97z.png
+      trackaccel batch raw/recordings --out results/                # every bogie window of every run
+      trackaccel stats results/ --json                              # per site and vehicle class
+      trackaccel fit --site 1 --out site1.toml                      # ballast stiffness from the stats
+      trackaccel simulate --params site1.toml --vehicle aqmh4228 --speed 110 --json
+      trackaccel settlement --site 1 --params site1.toml            # energy and settlement, Table 6.1
+      trackaccel report --site 1                                    # HTML + PDF under reports/site-1/
+      trackaccel run pipelines/thesis.toml                          # all of it, cached (make run)
 
     Every command that prints results takes --json. Errors are one line on stderr with a
     non-zero exit status.
