@@ -465,10 +465,11 @@ def test_quick_pipeline_command_numbers_and_cache(tmp_path):
     import pyarrow.parquet as pq
 
     meta = json.loads(pq.read_schema(out / "results.parquet").metadata[b"trackaccel"])
-    assert meta["parameters"]["preset"] is None and meta["steps"][0]["name"] == "process"
+    assert meta["parameters"]["preset"] == "thesis" and meta["steps"][0]["name"] == "process"
     assert [Path(i["path"]).name for i in meta["inputs"]] == ["R97Z.parquet"]
     # a changed process parameter reruns process only; the store and calibration stay cached
-    text = p.read_text().replace('stage = "process"\nplots = true', 'stage = "process"\nplots = true\nhighpass_hz = 5.0')
+    text = p.read_text().replace('stage = "process"\npreset = "thesis"\n', 'stage = "process"\npreset = "thesis"\nhighpass_hz = 5.0\n')
+    assert "highpass_hz = 5.0" in text
     p.write_text(text)
     r2 = run_pipeline(p, executor="serial")
     assert {s.id: s.status for s in r2.stages} == {"ingest": "cached", "calibrate": "cached", "process": "ran", "damping": "cached"}
@@ -675,8 +676,9 @@ def test_paths_the_system_rejects_are_one_line_errors(tmp_path):
 
 def test_code_closure_follows_imports_not_package_reexports(tmp_path):
     """The code fingerprint covers the modules a stage can reach through imports (also inside
-    functions, and relative ones), parent packages' own files, and their data folders; not
-    modules it never imports, nor TYPE_CHECKING-only imports."""
+    functions, and relative ones) and the data folders of the packages it imports from; not
+    modules it never imports, nor TYPE_CHECKING-only imports, nor parent packages it does not
+    import from by name."""
     from trackaccel.pipeline.code import _data_files, module_closure
 
     pkg = tmp_path / "pkg"
@@ -689,10 +691,12 @@ def test_code_closure_follows_imports_not_package_reexports(tmp_path):
     (pkg / "t.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg import c\n")
     (pkg / "templates" / "page.j2").write_text("{{ x }}\n")
     names = lambda files: sorted(f.name for f in files)  # noqa: E731
-    assert names(module_closure(["pkg.a"], pkg, "pkg")) == ["__init__.py", "a.py", "b.py", "d.py"]
-    assert names(module_closure(["pkg.t"], pkg, "pkg")) == ["__init__.py", "t.py"]
-    assert names(module_closure(["pkg"], pkg, "pkg")) == ["__init__.py", "c.py"]  # asked for: followed
-    assert names(_data_files(module_closure(["pkg.a"], pkg, "pkg"))) == ["page.j2"]
+    (pkg / "e.py").write_text("from pkg import VERSION\n")  # a name from the package: __init__ counts
+    assert names(module_closure(["pkg.a"], pkg, "pkg")) == ["a.py", "b.py", "d.py"]
+    assert names(module_closure(["pkg.t"], pkg, "pkg")) == ["t.py"]
+    assert names(module_closure(["pkg.e"], pkg, "pkg")) == ["__init__.py", "c.py", "e.py"]
+    assert names(_data_files(module_closure(["pkg.e"], pkg, "pkg"))) == ["page.j2"]
+    assert names(_data_files(module_closure(["pkg.a"], pkg, "pkg"))) == []
 
 
 def test_code_change_reruns_the_stage(tmp_path):

@@ -109,10 +109,11 @@ def _import_statements(body: list[ast.stmt]):
 def module_closure(start: list[str], root: Path | None = None, package: str = PACKAGE) -> list[Path]:
     """Source files of the modules ``start`` and of every package module they reach by imports.
 
-    Importing ``a.b.c`` also runs ``a/__init__.py`` and ``a/b/__init__.py``, so those files are
-    included too, but what *they* import is not followed: a package's ``__init__`` re-exports its
-    modules for convenience, and following it would tie every stage to every other (the pipeline
-    library's ``__init__`` imports all stage modules).
+    Importing ``a.b.c`` also runs ``a/__init__.py`` and ``a/b/__init__.py``, but a parent
+    package counts only when something is imported from it by name (``from a.b import f``): a
+    package's ``__init__`` mostly re-exports its modules or holds command tables and help text,
+    and counting every parent would tie every stage to every other (the pipeline library's
+    ``__init__`` imports all stage modules; ``trackaccel.cli``'s holds the command list).
 
     Parameters
     ----------
@@ -141,11 +142,6 @@ def module_closure(start: list[str], root: Path | None = None, package: str = PA
             continue
         followed.add(name)
         files.add(f)
-        parts = name.split(".")
-        for i in range(1, len(parts)):  # parent packages: their file, not their imports
-            parent = _module_file(".".join(parts[:i]), root, package)
-            if parent is not None:
-                files.add(parent)
         if name in NOT_FOLLOWED and name not in start:
             continue
         st = f.stat()
@@ -182,8 +178,11 @@ def code_files(fn, root: Path | None = None, package: str = PACKAGE) -> dict[str
         st = own_path.stat()
         for name in _imports_of(own_path, st.st_mtime_ns, st.st_size, root, package) if own_path.is_relative_to(root) else _external_imports(own_path, package):
             files.extend(module_closure([name], root, package))
-    files = sorted(set(files))
-    files += _data_files(files)
+    # The package's own __init__ holds the version (already part of every cache key) and the API
+    # table; it does not count. Its data folder (defect profiles, error quantiles) always does.
+    top = root / "__init__.py"
+    files = sorted(set(files) - {top})
+    files += _data_files(sorted({*files, top}))
     out = {}
     for f in files:
         try:
