@@ -164,7 +164,7 @@ register(
 _PROCESS_PARAMS = {
     "records": Param("str", "*", "file-name pattern (fnmatch) of the ingested records to process (tones are skipped)"),
     "factor": Param("float", None, "calibration factor [m/s^2 per V]; default: the calibrate stage's", min=1e-12),
-    "preset": Param("str", None, "parameter preset of trackaccel.signal.integrate (default 'thesis')"),
+    "preset": Param("str", None, "parameter preset of trackaccel.signal.integrate (thesis, time-domain, ...); default: its DEFAULT_PRESET"),
     "method": Param("str", None, "integration method (fft, time, ...); default the preset's"),
     "highpass_hz": Param("float", None, "high-pass corner [Hz]; 0 = off (thesis 15)", min=0),
     "taper": Param("int", None, "Hann taper length [samples] split over both ends (thesis 2000)", min=0),
