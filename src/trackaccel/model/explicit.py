@@ -34,12 +34,17 @@ from trackaccel.model.solver import (
     Problem,
     Trajectory,
     _contact_py,
+    _contact_rows,
+    _contact_work,
     _csr_matvec,
     _defect_at,
-    _interp_slope,
+    _dissipation_power,
+    _record_contact,
+    _seat_start,
+    _seat_step,
+    _store_state,
     _sym_band_matvec,
     _to_lower_band,
-    _wheel_rows,
     _wheel_x,
     default_dt,
     quasi_static_velocity,
@@ -95,28 +100,14 @@ def _zhai_kernel(nsteps, dt, u, v, a, mdiag, Kb, Cp, Ci, Cd, F0, rail_w, rail_t,
     rs = np.empty(4)
     dt2 = dt * dt
     C15 = Ch ** 1.5
-    ns = seats.shape[0]
-    vseat = np.empty(ns)
-    for q in range(ns):
-        vseat[q] = v[seats[q]]
-        if u[seats[q]] < seat_min[q]:
-            seat_min[q] = u[seats[q]]
+    vseat = np.empty(seats.shape[0])
+    _seat_start(seats, u, v, vseat, seat_min)
+    # rows at t = 0 (dws and rs are scratch here: every step rewrites them)
+    _contact_rows(x0, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
+                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs)
     for j in range(4):
-        x = x0 + wheel_off[j]
-        rail = wheel_rail[j]
-        _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
-        for k in range(4):
-            pdofs[j, k] = drow[k]
-            pwts[j, k] = wrow[k]
-        pdofs[j, 4] = wheel_dofs[j]
-        pwts[j, 4] = -1.0
-        hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
-        pr[j] = hz
         pF[j] = Fc[0, j]
-    _csr_matvec(Cp, Ci, Cd, v, cv)
-    p_diss = 0.0
-    for i in range(n):
-        p_diss += v[i] * cv[i]
+    p_diss = _dissipation_power(Cp, Ci, Cd, v, cv)
     D = 0.0
     W = 0.0
     kst = 0
@@ -133,24 +124,15 @@ def _zhai_kernel(nsteps, dt, u, v, a, mdiag, Kb, Cp, Ci, Cd, F0, rail_w, rail_t,
             u[i] = u[i] + v[i] * dt + cu_a * a[i] - cu_p * a_prev[i]
             v[i] = v[i] + cv_a * a[i] - cv_p * a_prev[i]
         # contact at t_{n+1}
+        _contact_rows(x0 + V * t, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing,
+                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs)
         for j in range(4):
-            x = x0 + V * t + wheel_off[j]
-            rail = wheel_rail[j]
-            _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
             al = 0.0
             for k in range(4):
-                dofs[j, k] = drow[k]
-                wts[j, k] = wrow[k]
-                dws[j, k] = dwrow[k]
-                if drow[k] >= 0:
-                    al += wrow[k] * u[drow[k]]
-            dofs[j, 4] = wheel_dofs[j]
-            wts[j, 4] = -1.0
-            dws[j, 4] = 0.0
-            hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
-            r[j] = hz
-            rs[j] = sl
-            al += hz - u[wheel_dofs[j]]
+                d = dofs[j, k]
+                if d >= 0:
+                    al += wts[j, k] * u[d]
+            al += r[j] - u[wheel_dofs[j]]
             Al[step, j] = al
             if al > 0.0:
                 F[j] = al * math.sqrt(al) / C15
@@ -173,43 +155,10 @@ def _zhai_kernel(nsteps, dt, u, v, a, mdiag, Kb, Cp, Ci, Cd, F0, rail_w, rail_t,
         D += 0.5 * dt * (p_diss + pd)
         p_diss = pd
         # discrete work of the moving contact (as the Newmark kernel)
-        for j in range(4):
-            h1 = 0.0
-            h0 = 0.0
-            for k in range(4):
-                d = dofs[j, k]
-                if d >= 0:
-                    h1 += wts[j, k] * 0.5 * (u[d] + u_old[d])
-                d = pdofs[j, k]
-                if d >= 0:
-                    h0 += pwts[j, k] * 0.5 * (u[d] + u_old[d])
-            W += 0.5 * (F[j] + pF[j]) * (h1 - h0 + r[j] - pr[j])
-            for k in range(5):
-                pdofs[j, k] = dofs[j, k]
-                pwts[j, k] = wts[j, k]
-            pr[j] = r[j]
-            pF[j] = F[j]
-            Fc[step, j] = F[j]
-            s = rs[j]
-            for k in range(4):
-                d = dofs[j, k]
-                if d >= 0:
-                    s += dws[j, k] * u[d]
-            Sl[step, j] = s
-        for q in range(ns):
-            vq = v[seats[q]]
-            Eb[q] += 0.5 * dt * cb_seat[q] * (vseat[q] * vseat[q] + vq * vq)
-            vseat[q] = vq
-            uq = u[seats[q]]
-            if uq < seat_min[q]:
-                seat_min[q] = uq
-        if step % store_every == 0:
-            kst += 1
-            for i in range(n):
-                U[kst, i] = u[i]
-                Vs[kst, i] = v[i]
-            Dc[kst] = D
-            Wc[kst] = W
+        W = _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, u, u_old)
+        _record_contact(step, F, rs, dofs, dws, u, Fc, Sl)
+        _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min)
+        kst = _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W)
         if not math.isfinite(u[0]):
             return -step
     return nsteps

@@ -355,6 +355,119 @@ def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
         dofs[3] = -1
 
 
+# Step bookkeeping shared by the Newmark kernel below and the Zhai kernel of :mod:`.explicit`
+# (small compiled helpers called from both step loops; the results are bit for bit those of the
+# former inline loops, the kernels ~5-8 % slower).
+
+@njit(cache=True, fastmath=True)
+def _contact_rows(xt, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
+                  doff, drow, wrow, dwrow, dofs, wts, dws, r, rs):
+    """Rows of ``B`` under the four wheels, at ``xt + wheel_off`` [m]: DOFs, weights, slope weights
+    [1/m], defect height ``r`` [m] and slope ``rs`` [-] (the wheel DOF is column 4, weight -1).
+
+    The caller passes ``xt = x0 + V t`` [m]: computed in here, the compiled rounding of the sum
+    differs by an ulp and the (non-dissipative) Newmark run drifts by ~1e-10.
+    """
+    for j in range(4):
+        x = xt + wheel_off[j]
+        rail = wheel_rail[j]
+        _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
+        for k in range(4):
+            dofs[j, k] = drow[k]
+            wts[j, k] = wrow[k]
+            dws[j, k] = dwrow[k]
+        dofs[j, 4] = wheel_dofs[j]
+        wts[j, 4] = -1.0
+        dws[j, 4] = 0.0
+        hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
+        r[j] = hz
+        rs[j] = sl
+
+
+@njit(cache=True, fastmath=True)
+def _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, ua, ub):
+    """Add the step's discrete work of the moving contact to ``W`` [J] and return it.
+
+    ``F_mean * (B_new - B_old) u_mean + F_mean * (r_new - r_old)`` with ``u_mean = (ua + ub) / 2``
+    (the states at both ends of the step); the new rows, heights and forces then become the old
+    ones.
+    """
+    for j in range(4):
+        h1 = 0.0
+        h0 = 0.0
+        for k in range(4):
+            d = dofs[j, k]
+            if d >= 0:
+                h1 += wts[j, k] * 0.5 * (ua[d] + ub[d])
+            d = pdofs[j, k]
+            if d >= 0:
+                h0 += pwts[j, k] * 0.5 * (ua[d] + ub[d])
+        W += 0.5 * (F[j] + pF[j]) * (h1 - h0 + r[j] - pr[j])
+        for k in range(5):
+            pdofs[j, k] = dofs[j, k]
+            pwts[j, k] = wts[j, k]
+        pr[j] = r[j]
+        pF[j] = F[j]
+    return W
+
+
+@njit(cache=True, fastmath=True)
+def _record_contact(step, F, rs, dofs, dws, u, Fc, Sl):
+    """Store the contact forces [N] and the slopes under the wheels [-] of ``step``."""
+    for j in range(4):
+        Fc[step, j] = F[j]
+        s = rs[j]
+        for k in range(4):
+            d = dofs[j, k]
+            if d >= 0:
+                s += dws[j, k] * u[d]
+        Sl[step, j] = s
+
+
+@njit(cache=True, fastmath=True)
+def _seat_start(seats, u, v, vseat, seat_min):
+    """Initial seat velocities [m/s] and running minima of the seat displacements [m]."""
+    for q in range(seats.shape[0]):
+        vseat[q] = v[seats[q]]
+        if u[seats[q]] < seat_min[q]:
+            seat_min[q] = u[seats[q]]
+
+
+@njit(cache=True, fastmath=True)
+def _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min):
+    """Trapezoidal ballast damper energy ``Eb`` [J] and seat minima [m] over one step."""
+    for q in range(seats.shape[0]):
+        vq = v[seats[q]]
+        Eb[q] += 0.5 * dt * cb_seat[q] * (vseat[q] * vseat[q] + vq * vq)
+        vseat[q] = vq
+        uq = u[seats[q]]
+        if uq < seat_min[q]:
+            seat_min[q] = uq
+
+
+@njit(cache=True, fastmath=True)
+def _dissipation_power(Cp, Ci, Cd, v, cv):
+    """Damping power ``v . C v`` [W] (``cv`` receives ``C v``)."""
+    _csr_matvec(Cp, Ci, Cd, v, cv)
+    p = 0.0
+    for i in range(v.shape[0]):
+        p += v[i] * cv[i]
+    return p
+
+
+@njit(cache=True, fastmath=True)
+def _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W):
+    """Every ``store_every`` steps, store the state, dissipation and work; return the row count."""
+    if step % store_every == 0:
+        kst += 1
+        for i in range(u.shape[0]):
+            U[kst, i] = u[i]
+            Vs[kst, i] = v[i]
+        Dc[kst] = D
+        Wc[kst] = W
+    return kst
+
+
 @njit(cache=True, fastmath=True)
 def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, Kinv_cols, Kcc, cmap,
                     rail_w, rail_t, nst, spacing, wheel_dofs, wheel_rail, wheel_off, x0, V,
@@ -387,18 +500,12 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
     c3 = 2.0 / dt
     iters_total = 0
     C15 = Ch ** 1.5
-    ns = seats.shape[0]
-    vseat = np.empty(ns)
-    for q in range(ns):
-        vseat[q] = v[seats[q]]
-        if u[seats[q]] < seat_min[q]:
-            seat_min[q] = u[seats[q]]
+    vseat = np.empty(seats.shape[0])
+    _seat_start(seats, u, v, vseat, seat_min)
     cv = np.empty(n)
     p_diss = 0.0
     if with_dissipation:
-        _csr_matvec(Cp, Ci, Cd, v, cv)
-        for i in range(n):
-            p_diss += v[i] * cv[i]
+        p_diss = _dissipation_power(Cp, Ci, Cd, v, cv)
     D = 0.0
     W = 0.0
     kst = 0
@@ -406,19 +513,11 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
     pwts = np.empty((4, 5))
     pr = np.empty(4)
     pF = np.empty(4)
+    # rows at t = 0 (dws and rs are scratch here: every step rewrites them)
+    _contact_rows(x0, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
+                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs)
     for j in range(4):
-        x = x0 + wheel_off[j]
-        rail = wheel_rail[j]
-        _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
-        for k in range(4):
-            pdofs[j, k] = drow[k]
-            pwts[j, k] = wrow[k]
-        pdofs[j, 4] = wheel_dofs[j]
-        pwts[j, 4] = -1.0
-        hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
-        pr[j] = hz
         pF[j] = Fc[0, j]
-    for j in range(4):
         alpha[j] = Al[0, j]
     for step in range(1, nsteps + 1):
         t = step * dt
@@ -430,20 +529,8 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
             b[i] = F0[i] + mdiag[i] * (c1 * u[i] + c2 * v[i] + a[i]) + tmp2[i]
         _band_solve(Lf, Lb, inv_d, b, outp)
         # --- contact geometry at t
-        for j in range(4):
-            x = x0 + V * t + wheel_off[j]
-            rail = wheel_rail[j]
-            _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, drow, wrow, dwrow)
-            for k in range(4):
-                dofs[j, k] = drow[k]
-                wts[j, k] = wrow[k]
-                dws[j, k] = dwrow[k]
-            dofs[j, 4] = wheel_dofs[j]
-            wts[j, 4] = -1.0
-            dws[j, 4] = 0.0
-            hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
-            r[j] = hz
-            rs[j] = sl
+        _contact_rows(x0 + V * t, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing,
+                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs)
         # S = B K_eff^-1 B^T from the contact block of K_eff^-1 ; alpha0 = B u0 + r
         for j in range(4):
             s0 = r[j]
@@ -536,22 +623,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
                         for i in range(n):
                             u0[i] -= f * Kinv_cols[row, i]
         # discrete work of the moving contact: F_mean * (B_new - B_old) u_mean + F_mean * dr
-        for j in range(4):
-            h1 = 0.0
-            h0 = 0.0
-            for k in range(4):
-                d = dofs[j, k]
-                if d >= 0:
-                    h1 += wts[j, k] * 0.5 * (u[d] + u0[d])
-                d = pdofs[j, k]
-                if d >= 0:
-                    h0 += pwts[j, k] * 0.5 * (u[d] + u0[d])
-            W += 0.5 * (F[j] + pF[j]) * (h1 - h0 + r[j] - pr[j])
-            for k in range(5):
-                pdofs[j, k] = dofs[j, k]
-                pwts[j, k] = wts[j, k]
-            pr[j] = r[j]
-            pF[j] = F[j]
+        W = _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, u, u0)
         for i in range(n):
             un = u0[i]
             vn = c3 * (un - u[i]) - v[i]
@@ -560,35 +632,14 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
             v[i] = vn
             a[i] = an
         for j in range(4):
-            Fc[step, j] = F[j]
             Al[step, j] = alpha[j]
-            s = rs[j]
-            for k in range(4):
-                d = dofs[j, k]
-                if d >= 0:
-                    s += dws[j, k] * u[d]
-            Sl[step, j] = s
-        for q in range(ns):
-            vq = v[seats[q]]
-            Eb[q] += 0.5 * dt * cb_seat[q] * (vseat[q] * vseat[q] + vq * vq)
-            vseat[q] = vq
-            uq = u[seats[q]]
-            if uq < seat_min[q]:
-                seat_min[q] = uq
+        _record_contact(step, F, rs, dofs, dws, u, Fc, Sl)
+        _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min)
         if with_dissipation:
-            _csr_matvec(Cp, Ci, Cd, v, cv)
-            pd = 0.0
-            for i in range(n):
-                pd += v[i] * cv[i]
+            pd = _dissipation_power(Cp, Ci, Cd, v, cv)
             D += 0.5 * dt * (p_diss + pd)
             p_diss = pd
-        if step % store_every == 0:
-            kst += 1
-            for i in range(n):
-                U[kst, i] = u[i]
-                Vs[kst, i] = v[i]
-            Dc[kst] = D
-            Wc[kst] = W
+        kst = _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W)
     return nsteps, iters_total
 
 
