@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from trackaccel.errors import InputError, ParameterError
+from trackaccel.record import ChannelMeta, Record, Step
 
 #: Sample rate used when a record has no time column and none is given [Hz] (thesis 4.7).
 DEFAULT_FS = 32000.0
@@ -286,6 +287,45 @@ def resolve_fs(
     if fs is not None:
         return fs, t0
     return fs_t, t0
+
+
+def make_record(
+    path: Path,
+    samples: np.ndarray,
+    fs: float,
+    units: str,
+    meta: ChannelMeta | None = None,
+    *,
+    t0: float = 0.0,
+    history: tuple[Step, ...] = (),
+) -> Record:
+    """The Record a text or MAT reader returns, with its metadata naming the file.
+
+    Parameters
+    ----------
+    path : Path
+        The file read (the metadata's ``source`` when it has none; named in errors).
+    samples : ndarray [units]
+    fs : float [Hz]
+    units : str
+    meta : ChannelMeta, optional
+        Metadata; default one whose ``source`` is ``path``.
+    t0 : float [s]
+    history : tuple of Step
+
+    Raises
+    ------
+    InputError
+        The samples do not make a valid Record (e.g. too few, clipped): the Record's reason,
+        naming the file.
+    """
+    m = meta if meta is not None else ChannelMeta(source=str(path))
+    if not m.source:
+        m = m.replace(source=str(path))
+    try:
+        return Record(samples=samples, fs=fs, units=units, meta=m, history=history, t0=t0)
+    except ParameterError as exc:
+        raise InputError(path, str(exc)) from None
 
 
 def sniff_head(path: str | os.PathLike[str], nbytes: int = 2048) -> bytes:

@@ -16,10 +16,11 @@ from __future__ import annotations
 import os
 import re
 
-from trackaccel.errors import InputError, ParameterError
+from trackaccel.errors import InputError
 from trackaccel.io._common import (
     TIME_REL_TOL,
     check_file,
+    make_record,
     numeric_row,
     parse_table,
     read_text,
@@ -146,10 +147,4 @@ def read_csv(
     table, rows = parse_table(p, lines, first + 1, len(names))
     t = table[:, ti] if ti is not None else None
     fs_, t0 = resolve_fs(t, fs, p, rel_tol=time_rel_tol, line_of=lambda r: rows[r])
-    m = meta if meta is not None else ChannelMeta(source=str(p))
-    if not m.source:
-        m = m.replace(source=str(p))
-    try:
-        return Record(samples=table[:, vi], fs=fs_, units=units, meta=m, t0=t0)
-    except ParameterError as exc:
-        raise InputError(p, str(exc)) from None
+    return make_record(p, table[:, vi], fs_, units, meta, t0=t0)

@@ -22,12 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from trackaccel.errors import InputError, ParameterError
+from trackaccel.errors import InputError
 from trackaccel.fsutil import atomic_path
 from trackaccel.io._common import (
     COMMENT_PREFIXES,
     TIME_REL_TOL,
     check_file,
+    make_record,
     numeric_row,
     parse_table,
     read_text,
@@ -144,24 +145,18 @@ def read_ctran(
     fs_, t0 = resolve_fs(table[:, 0], fs if fs is not None else fs_file, p, rel_tol=time_rel_tol, line_of=lambda r: rows[r])
     units = hmeta.get("units", "V")
     history: tuple[Step, ...] = ()
-    m = ChannelMeta(source=str(p))
+    file_meta = None
     try:
         if "meta" in hmeta:
-            m = ChannelMeta.from_dict(json.loads(hmeta["meta"]))
+            file_meta = ChannelMeta.from_dict(json.loads(hmeta["meta"]))
         if "history" in hmeta:
             history = tuple(Step.from_dict(d) for d in json.loads(hmeta["history"]))
         if "t0_s" in hmeta:
             t0 = float(hmeta["t0_s"])
     except (ValueError, TypeError, KeyError) as exc:
         raise InputError(p, f"unreadable metadata comment: {exc}") from None
-    if meta is not None:
-        m = meta
-    if not m.source:
-        m = m.replace(source=str(p))
-    try:
-        return Record(samples=table[:, 1], fs=fs_, units=units, meta=m, history=history, t0=t0)
-    except ParameterError as exc:
-        raise InputError(p, str(exc)) from None
+    return make_record(p, table[:, 1], fs_, units, meta if meta is not None else file_meta, t0=t0,
+                       history=history)
 
 
 def write_ctran(

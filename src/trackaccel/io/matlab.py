@@ -20,7 +20,7 @@ import numpy as np
 
 from trackaccel.errors import InputError, ParameterError
 from trackaccel.fsutil import atomic_path
-from trackaccel.io._common import TIME_REL_TOL, check_file, resolve_fs, sniff_head
+from trackaccel.io._common import TIME_REL_TOL, check_file, make_record, resolve_fs, sniff_head
 from trackaccel.record import ChannelMeta, Record
 
 SUFFIXES = (".mat",)
@@ -153,13 +153,7 @@ def read_matlab(
     if v.size == 0:
         raise InputError(p, "record has no samples")
     fs_, t0 = resolve_fs(t, fs, p, rel_tol=time_rel_tol, line_of=lambda r: None)
-    m = meta if meta is not None else ChannelMeta(source=str(p))
-    if not m.source:
-        m = m.replace(source=str(p))
-    try:
-        return Record(samples=np.ascontiguousarray(v), fs=fs_, units="V", meta=m, t0=t0)
-    except ParameterError as exc:
-        raise InputError(p, str(exc)) from None
+    return make_record(p, np.ascontiguousarray(v), fs_, "V", meta, t0=t0)
 
 
 def write_matlab(record: Record, path: str | os.PathLike[str], *, version: str = "5", compress: bool = True) -> Path:
