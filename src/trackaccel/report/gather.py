@@ -300,6 +300,21 @@ def thesis_damping(catalog: Any, site: int) -> list[DampingEstimate]:
     return out
 
 
+def _damping_estimate(rec: Any, path: Path, catalog: Any, site: int) -> list[DampingEstimate]:
+    """The free-vibration damping estimate of one run record: a one-item list, or empty (logged)
+    when the record has no usable free vibration (thesis 5.4)."""
+    from trackaccel.signal.damping import analyse_record
+
+    try:
+        k = site_kb(catalog, site)
+        res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
+        return [DampingEstimate(label=path.name, run=rec.meta.run, result=res, source=display_path(path),
+                                samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units)]
+    except TrackaccelError as err:
+        log.info("report: no damping estimate from %s: %s", path, err)
+        return []
+
+
 def _load_optional(path: str | os.PathLike[str] | None, what: str) -> tuple[dict[str, Any] | None, str]:
     if path is None:
         return None, ""
@@ -364,7 +379,6 @@ def gather_site_inputs(
     from trackaccel.catalog import Catalog, load_catalog
     from trackaccel.io import read
     from trackaccel.report.sections import thesis_calibrations
-    from trackaccel.signal.damping import analyse_record
 
     cat = catalog if isinstance(catalog, Catalog) else load_catalog(catalog)
     skipped: list[str] = []
@@ -394,13 +408,7 @@ def gather_site_inputs(
     damping = thesis_damping(cat, site)
     for rec, p in run_recs:
         if batch is not None:  # the batch processed the runs; only look for free vibration
-            try:
-                k = site_kb(cat, site)
-                res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
-                damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=display_path(p),
-                                               samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
-            except TrackaccelError as err:
-                log.info("report: no damping estimate from %s: %s", p, err)
+            damping.extend(_damping_estimate(rec, p, cat, site))
             continue
         try:
             test = int(cat.run(int(rec.meta.run if rec.meta.run is not None else _run_of(p)))["test"])
@@ -412,13 +420,7 @@ def gather_site_inputs(
             log.warning("report: skipping %s: %s", p, err)
             skipped.append(f"{p}: {err}")
             continue
-        try:
-            k = site_kb(cat, site)
-            res = analyse_record(rec, k=k, m=DAMPING_MASS_KG if k else None)
-            damping.append(DampingEstimate(label=p.name, run=rec.meta.run, result=res, source=display_path(p),
-                                           samples=np.asarray(rec.samples), fs=rec.fs, units=rec.units))
-        except TrackaccelError as err:
-            log.info("report: no damping estimate from %s: %s", p, err)
+        damping.extend(_damping_estimate(rec, p, cat, site))
     stats = None
     if with_stats:
         stats = site_stats(cat, site, results_table)
