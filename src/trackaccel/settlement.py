@@ -38,7 +38,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -135,6 +135,58 @@ def vehicle_for_axle_load(axle_load_t: float) -> tuple[str, float | None]:
     return AXLE_LOAD_PRESETS[nominal], float(axle_load_t)
 
 
+def _csv_table(path: Path, columns: tuple[str, ...], what: str
+               ) -> tuple[dict[str, int], Iterator[tuple[int, list[str]]]]:
+    """Header and rows of a small CSV table (the traffic and survey tables).
+
+    Parameters
+    ----------
+    path : Path
+    columns : tuple of str
+        Columns the header must name (case and surrounding blanks ignored; extra ones allowed).
+    what : str
+        The table's name in messages (``traffic``, ``survey``).
+
+    Returns
+    -------
+    idx : dict
+        Column name -> field index.
+    body : iterator of (int, list of str)
+        The 1-based line and fields of every non-blank data row, checked lazily (in file order,
+        so the caller's value checks and this length check report the first bad line).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, no header, a missing column; while iterating, a row with
+        fewer fields than the header (truncated).
+    """
+    if not path.is_file():
+        raise InputError(path, f"{what} table not found")
+    try:
+        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(path, f"cannot read {what} table: {err}") from None
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise InputError(path, f"empty {what} table (expected a header row with " + ", ".join(columns) + ")")
+    header = [c.strip().lower() for c in rows[0]]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise InputError(path, f"missing column(s) {', '.join(missing)}; found {', '.join(header)}", line=1)
+    idx = {c: header.index(c) for c in columns}
+
+    def body() -> Iterator[tuple[int, list[str]]]:
+        for lineno, row in enumerate(rows[1:], start=2):
+            if not any(c.strip() for c in row):
+                continue
+            if len(row) < len(header):
+                raise InputError(path, f"row has {len(row)} fields, header has {len(header)} (truncated?)",
+                                 line=lineno)
+            yield lineno, row
+
+    return idx, body()
+
+
 def read_traffic(path: str | os.PathLike[str]) -> list[TrafficCell]:
     """Read a traffic spectrum CSV (columns ``direction, speed_kmh, axle_load_t, bogies``).
 
@@ -155,26 +207,9 @@ def read_traffic(path: str | os.PathLike[str]) -> list[TrafficCell]:
     Thesis section 6.3, Table 6.1.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "traffic table not found")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(path, f"cannot read traffic table: {err}") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or not any(c.strip() for c in rows[0]):
-        raise InputError(path, "empty traffic table (expected a header row with " + ", ".join(TRAFFIC_COLUMNS) + ")")
-    header = [c.strip().lower() for c in rows[0]]
-    missing = [c for c in TRAFFIC_COLUMNS if c not in header]
-    if missing:
-        raise InputError(path, f"missing column(s) {', '.join(missing)}; found {', '.join(header)}", line=1)
-    idx = {c: header.index(c) for c in TRAFFIC_COLUMNS}
+    idx, body = _csv_table(path, TRAFFIC_COLUMNS, "traffic")
     cells = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
-        if len(row) < len(header):
-            raise InputError(path, f"row has {len(row)} fields, header has {len(header)} (truncated?)", line=lineno)
+    for lineno, row in body:
         direction = row[idx["direction"]].strip().lower()
         if direction not in DIRECTIONS:
             raise InputError(path, f"unknown direction {direction!r}; use one of {', '.join(DIRECTIONS)}", line=lineno, field="direction")
@@ -226,25 +261,9 @@ def read_survey(path: str | os.PathLike[str]) -> list[SurveyPoint]:
     Thesis section 6.2 (levels at sleeper intervals for +-10 sleepers, after 21 and 63 days).
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "survey table not found")
-    try:
-        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(path, f"cannot read survey table: {err}") from None
-    if not rows or not any(c.strip() for c in rows[0]):
-        raise InputError(path, "empty survey table (expected a header row with " + ", ".join(SURVEY_COLUMNS) + ")")
-    header = [c.strip().lower() for c in rows[0]]
-    missing = [c for c in SURVEY_COLUMNS if c not in header]
-    if missing:
-        raise InputError(path, f"missing column(s) {', '.join(missing)}; found {', '.join(header)}", line=1)
-    idx = {c: header.index(c) for c in SURVEY_COLUMNS}
+    idx, body = _csv_table(path, SURVEY_COLUMNS, "survey")
     out = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
-        if len(row) < len(header):
-            raise InputError(path, f"row has {len(row)} fields, header has {len(header)} (truncated?)", line=lineno)
+    for lineno, row in body:
         raw = row[idx["sleeper"]].strip()
         try:
             sl = int(raw)
