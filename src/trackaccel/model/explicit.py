@@ -24,7 +24,6 @@ import math
 import time
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from trackaccel.errors import ModelError
@@ -33,15 +32,15 @@ from trackaccel.model.contact import linear_stiffness
 from trackaccel.model.solver import (
     Problem,
     Trajectory,
-    _contact_py,
     _contact_rows,
     _contact_work,
+    _csr_arrays,
     _csr_matvec,
-    _defect_at,
     _dissipation_power,
     _record_contact,
     _seat_start,
     _seat_step,
+    _step_buffers,
     _store_state,
     _sym_band_matvec,
     _to_lower_band,
@@ -197,47 +196,15 @@ def run_zhai(prob: Problem, dt: float | None = None, *, store_every: int = 1, ps
                          "or the implicit scheme (scheme='newmark')")
     u, Fst = static_equilibrium(prob, 0.0)
     v = quasi_static_velocity(prob, u)
-    n = prob.ndof
-    x = _wheel_x(prob, 0.0)
-    B = contact_matrix(prob.track, prob.vehicle, x)
-    a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
+    a, b = _step_buffers(prob, nsteps, store_every, u, v, Fst)
     Kb = _to_lower_band(prob.K, prob.bw)
-    Csr = sp.csr_matrix(prob.C)
-    Csr.eliminate_zeros()
-    nst_store = nsteps // store_every
-    U = np.empty((nst_store + 1, n))
-    U[0] = u
-    Vs = np.empty((nst_store + 1, n))
-    Vs[0] = v
-    Fc = np.empty((nsteps + 1, 4))
-    Fc[0] = Fst
-    Al = np.empty((nsteps + 1, 4))
-    Al[0] = B @ u + _defect_at(prob, x)
-    Sl = np.zeros((nsteps + 1, 4))
-    Sl[0] = _contact_py(prob, 0.0, u)[3]
-    seats = prob.track.seat.ravel().astype(np.int64)
-    cb_seat = prob.track.cb.ravel().astype(float)
-    Eb = np.zeros(len(seats))
-    seat_min = np.full(len(seats), np.inf)
-    Dc = np.zeros(nst_store + 1)
-    Wc = np.zeros(nst_store + 1)
     done = _zhai_kernel(
-        nsteps, dt, u.copy(), v.copy(), a, prob.mdiag, Kb, Csr.indptr.astype(np.int64),
-        Csr.indices.astype(np.int64), Csr.data.astype(float), prob.F0, prob.rail_w, prob.rail_t,
-        prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64), prob.wheel_rail, prob.wheel_off,
-        prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff, prob.Ch, U, Vs, Fc, Al, Sl,
-        int(store_every), seats, cb_seat, Eb, seat_min, Dc, Wc, float(psi), float(phi),
+        nsteps, dt, u.copy(), v.copy(), a, prob.mdiag, Kb, *_csr_arrays(prob.C), prob.F0, prob.rail_w,
+        prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64), prob.wheel_rail,
+        prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff, prob.Ch, b.U, b.V, b.F,
+        b.alpha, b.slope, int(store_every), b.seats, b.cb_seat, b.Eb, b.seat_min, b.D, b.W,
+        float(psi), float(phi),
     )
     if done < 0:
         raise ModelError(f"explicit integration diverged at step {-done} (dt = {dt:.3g} s)")
-    wall = time.perf_counter() - t0
-    tfine = np.arange(nsteps + 1) * dt
-    tr = Trajectory(tfine[::store_every][: nst_store + 1], U, Vs, Fc, Al, Sl, nsteps, nsteps, 0,
-                    wall, "default-zhai", dt)
-    tr.t_contact = tfine
-    tr.ballast_energy = Eb.reshape(-1, 2)
-    tr.seat_min = seat_min.reshape(-1, 2)
-    tr.dissipated = Dc
-    tr.work = Wc
-    tr.store_every = int(store_every)
-    return tr
+    return b.trajectory(nsteps, dt, store_every, 0, time.perf_counter() - t0, "default-zhai")

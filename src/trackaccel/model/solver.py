@@ -701,6 +701,71 @@ def prepare_newmark(prob: Problem, dt: float) -> tuple[np.ndarray, ...]:
     return L, Cb, np.ascontiguousarray(cols.T), cmap, np.ascontiguousarray(cols[cdofs, :])
 
 
+@dataclass
+class _StepBuffers:
+    """The arrays a compiled kernel fills, row 0 holding the start state (see :func:`_step_buffers`)."""
+
+    U: np.ndarray  # (nst_store + 1, ndof) [m]
+    V: np.ndarray  # (nst_store + 1, ndof) [m/s]
+    F: np.ndarray  # (nsteps + 1, 4) [N]
+    alpha: np.ndarray  # (nsteps + 1, 4) [m]
+    slope: np.ndarray  # (nsteps + 1, 4) [-]
+    seats: np.ndarray  # rail-seat DOFs (sleeper i rail A, rail B)
+    cb_seat: np.ndarray  # ballast damping at each seat [N s/m]
+    Eb: np.ndarray  # ballast damper energy per seat [J]
+    seat_min: np.ndarray  # lowest seat displacement [m]
+    D: np.ndarray  # cumulative dissipation at the stored times [J]
+    W: np.ndarray  # cumulative contact work at the stored times [J]
+    nst_store: int
+
+    def trajectory(self, nsteps: int, dt: float, store_every: int, newton_iters: int, wall: float,
+                   method: str, with_dissipation: bool = True) -> Trajectory:
+        """The :class:`Trajectory` of a finished fixed-step run."""
+        tfine = np.arange(nsteps + 1) * dt
+        tr = Trajectory(tfine[::store_every][: self.nst_store + 1], self.U, self.V, self.F, self.alpha,
+                        self.slope, nsteps, nsteps, int(newton_iters), wall, method, dt)
+        tr.t_contact = tfine
+        tr.ballast_energy = self.Eb.reshape(-1, 2)
+        tr.seat_min = self.seat_min.reshape(-1, 2)
+        tr.dissipated = self.D if with_dissipation else None
+        tr.work = self.W
+        tr.store_every = int(store_every)
+        return tr
+
+
+def _step_buffers(prob: Problem, nsteps: int, store_every: int, u: np.ndarray, v: np.ndarray,
+                  Fst: np.ndarray) -> tuple[np.ndarray, _StepBuffers]:
+    """Start acceleration [m/s^2] from the static start ``(u, v, Fst)`` and the output arrays of a
+    fixed-step run (shared by :func:`run_newmark` and :func:`~.explicit.run_zhai`)."""
+    n = prob.ndof
+    x = _wheel_x(prob, 0.0)
+    B = contact_matrix(prob.track, prob.vehicle, x)
+    a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
+    nst_store = nsteps // store_every
+    U = np.empty((nst_store + 1, n))
+    U[0] = u
+    Vs = np.empty((nst_store + 1, n))
+    Vs[0] = v
+    Fc = np.empty((nsteps + 1, 4))
+    Fc[0] = Fst
+    Al = np.empty((nsteps + 1, 4))
+    Al[0] = B @ u + _defect_at(prob, x)
+    Sl = np.zeros((nsteps + 1, 4))
+    Sl[0] = _contact_py(prob, 0.0, u)[3]
+    seats = prob.track.seat.ravel().astype(np.int64)  # order: sleeper i rail A, rail B
+    cb_seat = prob.track.cb.ravel().astype(float)
+    return a, _StepBuffers(U, Vs, Fc, Al, Sl, seats, cb_seat, np.zeros(len(seats)),
+                           np.full(len(seats), np.inf), np.zeros(nst_store + 1), np.zeros(nst_store + 1),
+                           nst_store)
+
+
+def _csr_arrays(A: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``indptr, indices, data`` of ``A`` in CSR form without explicit zeros (kernel arguments)."""
+    Csr = sp.csr_matrix(A)
+    Csr.eliminate_zeros()
+    return Csr.indptr.astype(np.int64), Csr.indices.astype(np.int64), Csr.data.astype(float)
+
+
 def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, store_every: int = 1,
                 with_dissipation: bool = True) -> Trajectory:
     """Implicit Newmark average acceleration with Newton on the contact DOFs (compiled).
@@ -728,52 +793,18 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     v = quasi_static_velocity(prob, u)
     L, Cb, Kc, cmap, Kcc = prepare_newmark(prob, dt)
     Lf, Lb, inv_d = _split_band(L)
-    Csr = sp.csr_matrix(prob.C)
-    Csr.eliminate_zeros()
-    n = prob.ndof
-    x = _wheel_x(prob, 0.0)
-    B = contact_matrix(prob.track, prob.vehicle, x)
-    r = _defect_at(prob, x)
-    alpha_s = B @ u + r
-    a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
-    nst_store = nsteps // store_every
-    U = np.empty((nst_store + 1, n))
-    U[0] = u
-    Vs = np.empty((nst_store + 1, n))
-    Vs[0] = v
-    Fc = np.empty((nsteps + 1, 4))
-    Fc[0] = Fst
-    Al = np.empty((nsteps + 1, 4))
-    Al[0] = alpha_s
-    Sl = np.zeros((nsteps + 1, 4))
-    Sl[0] = _contact_py(prob, 0.0, u)[3]
-    seats = prob.track.seat.ravel().astype(np.int64)  # order: sleeper i rail A, rail B
-    cb_seat = prob.track.cb.ravel().astype(float)
-    Eb = np.zeros(len(seats))
-    seat_min = np.full(len(seats), np.inf)
-    Dc = np.zeros(nst_store + 1)
-    Wc = np.zeros(nst_store + 1)
+    a, b = _step_buffers(prob, nsteps, store_every, u, v, Fst)
     done, iters = _newmark_kernel(
-        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, Csr.indptr.astype(np.int64),
-        Csr.indices.astype(np.int64), Csr.data.astype(float), prob.F0, Kc, Kcc, cmap,
-        prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64),
+        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, *_csr_arrays(prob.C), prob.F0, Kc, Kcc,
+        cmap, prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64),
         prob.wheel_rail, prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff,
-        prob.Ch, U, Vs, Fc, Al, Sl, tol, int(store_every), seats, cb_seat, Eb, seat_min, Dc, Wc,
-        bool(with_dissipation),
+        prob.Ch, b.U, b.V, b.F, b.alpha, b.slope, tol, int(store_every), b.seats, b.cb_seat, b.Eb,
+        b.seat_min, b.D, b.W, bool(with_dissipation),
     )
     if done < 0:
         raise ModelError(f"contact Newton iteration did not converge at step {-done} (dt = {dt:.3g} s)")
-    wall = time.perf_counter() - t0
-    tfine = np.arange(nsteps + 1) * dt
-    tr = Trajectory(tfine[::store_every][: nst_store + 1], U, Vs, Fc, Al, Sl, nsteps, nsteps, int(iters),
-                    wall, "default-newmark", dt)
-    tr.t_contact = tfine
-    tr.ballast_energy = Eb.reshape(-1, 2)
-    tr.seat_min = seat_min.reshape(-1, 2)
-    tr.dissipated = Dc if with_dissipation else None
-    tr.work = Wc
-    tr.store_every = int(store_every)
-    return tr
+    return b.trajectory(nsteps, dt, store_every, iters, time.perf_counter() - t0, "default-newmark",
+                        with_dissipation)
 
 
 def _contact_py(prob: Problem, t: float, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
