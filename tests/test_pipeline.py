@@ -739,3 +739,22 @@ def test_cli_list_stages_matches_the_registry():
     assert "process: Displacement" in text and "highpass_hz" in text
     r = CliRunner().invoke(main, ["run"])
     assert r.exit_code == 2 and "give a PIPELINE file" in r.stderr
+
+
+def test_run_on_a_dask_scheduler_address(toy):
+    """``executor="dask://HOST:PORT"`` (``--executor``) runs the stages' work on an existing scheduler and leaves
+    it running; the outputs are those of the serial run."""
+    from distributed import Client, LocalCluster
+
+    root, write, reg = toy
+    ref = run_pipeline(write(), registry=reg, executor="serial")
+    ref_files = {f["path"]: f["sha256"] for s in ref.stages for f in s.files}
+    shutil.rmtree(root / "out")
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                      dashboard_address="127.0.0.1:0") as cluster:
+        spec = "dask://" + cluster.scheduler_address.split("://", 1)[1]
+        r = run_pipeline(write(), registry=reg, executor=spec)
+        assert r.ok and r.executor["spec"] == spec and r.executor["started"] is True
+        assert {f["path"]: f["sha256"] for s in r.stages for f in s.files} == ref_files
+        with Client(cluster.scheduler_address) as c:  # still serving
+            assert c.submit(abs, -3).result() == 3
