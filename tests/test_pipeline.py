@@ -578,11 +578,11 @@ def test_fit_settlement_report_chain_matches_library(tmp_path):
         f'[[stages]]\nstage = "settlement"\nsites = [2]\ntraffic = "{traffic.as_posix()}"\nfigures = false\n'
         '[[stages]]\nstage = "report"\nsites = [2]\nstats = false\n'
     )
-    r = run_pipeline(p, executor="local", workers=2)
+    r = run_pipeline(p, executor="serial")  # executors agree (tested above); serial reuses compiled kernels
     assert r.ok, [(s.id, s.status, s.reason) for s in r.stages]
     kb = r.stage("fit").values["sites"]["2"]["kb_n_per_m"]
     direct = fit_site(2, ("aqmh4228",), xtol=0.05, n_grid=2, kb_range=(1.0e7, 4.0e7), executor="serial")
-    assert kb == direct.kb_n_per_m  # same numbers as the library, whichever executor
+    assert kb == direct.kb_n_per_m  # same numbers as the library
     toml = tmp_path / "out" / "fit" / "site2.toml"
     params, _ = load_site_params(2, toml)
     assert params.track.kb == pytest.approx(kb, rel=1e-12)  # the settlement read the fitted kb
