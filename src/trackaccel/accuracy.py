@@ -200,7 +200,7 @@ def study_methods(template_source: str = "beam") -> dict[str, Callable[[Case], f
     """
     return {
         "thesis (fft, 15 Hz)": _registry_method("thesis"),
-        "fft 5 Hz": _registry_method("fft", highpass_hz=5.0, pad=32000, dc_bins=1, highpass_domain="frequency"),
+        "fft 5 Hz": _registry_method("fft-5hz"),
         "fft-low (2 Hz, long pads)": _registry_method("fft-low"),
         "fft 0.5 Hz": _registry_method("fft", highpass_hz=0.5, pad=32000, dc_bins=1, highpass_domain="frequency"),
         "fft-inverse": _registry_method("fft-inverse"),
@@ -267,22 +267,106 @@ def run_study(sites: Iterable[int] = SITES, vehicles: Iterable[str] = tuple(VEHI
 # intervals
 # ----------------------------------------------------------------------------------------------
 
-#: Empirical 2.5 % and 97.5 % quantiles of the relative peak error of each method (registry
-#: names) at realistic noise, truth from the bundled model: docs/accuracy.md and
-#: docs/accuracy/model-realistic/summary.csv (48 windows). ``quiet`` and ``fft-inverse`` have
-#: none: their lower quantile is -100 % (an interval without an upper end).
-ERROR_QUANTILES: dict[str, tuple[float, float]] = {
-    "thesis": (-0.948, -0.634),
-    "fft-low": (-0.591, 4.852),
-    "model-fit": (-0.077, 0.285),
+#: Study labels (:func:`study_methods`) -> registry preset names whose error quantiles are kept.
+QUANTILE_LABELS: dict[str, str] = {
+    "thesis (fft, 15 Hz)": "thesis",
+    "fft 5 Hz": "fft-5hz",
+    "fft-low (2 Hz, long pads)": "fft-low",
+    "model-fit": "model-fit",
 }
+#: The stored quantiles (package data, with provenance): :func:`derive_error_quantiles`.
+QUANTILES_FILE = "error_quantiles.json"
+#: Seeds of the study windows the stored quantiles come from; tests of the default must use others.
+QUANTILE_SEEDS: tuple[int, ...] = (1, 2)
 
-#: The recommended default method (docs/accuracy.md): the model fit, with the full model's
-#: templates and one ballast stiffness per run record.
+
+def derive_error_quantiles(study_files, labels: dict[str, str] | None = None) -> dict[str, Any]:
+    """Error statistics and 2.5/97.5 % quantiles per method from study tables, with provenance.
+
+    Parameters
+    ----------
+    study_files : iterable of path
+        Parquet tables written by the study (:func:`run_study` rows: ``method``, ``seed``,
+        ``rel_error`` ...). Every row of a kept method is pooled.
+    labels : dict, optional
+        Study label -> registry name (default :data:`QUANTILE_LABELS`).
+
+    Returns
+    -------
+    dict
+        ``methods``: registry name -> ``q025``, ``q975``, ``bias``, ``spread``, ``mare``, ``n``,
+        ``seeds``, ``speeds_kmh``, ``label``; ``provenance``: the files and their SHA-256.
+
+    References
+    ----------
+    Issue 4, item 4; docs/accuracy.md ("Uncertainty intervals").
+    """
+    import polars as pl
+
+    from trackaccel.provenance import file_sha256
+
+    labels = labels or QUANTILE_LABELS
+    files = [str(f) for f in study_files]
+    df = pl.concat([pl.read_parquet(f).select("site", "vehicle", "speed_kmh", "seed", "method", "noise", "rel_error")
+                    for f in files], how="vertical")
+    out: dict[str, Any] = {}
+    for label, name in labels.items():
+        sub = df.filter(pl.col("method") == label)
+        if sub.height == 0:
+            continue
+        e = sub["rel_error"].to_numpy()
+        q = np.quantile(e, [0.025, 0.975])
+        out[name] = {"label": label, "n": int(e.size), "q025": float(q[0]), "q975": float(q[1]),
+                     "bias": float(e.mean()), "spread": float(e.std(ddof=1)), "mare": float(np.abs(e).mean()),
+                     "seeds": sorted(int(x) for x in sub["seed"].unique()),
+                     "speeds_kmh": sorted(float(x) for x in sub["speed_kmh"].unique()),
+                     "noise": sorted(str(x) for x in sub["noise"].unique())}
+    return {"format": "trackaccel-error-quantiles", "methods": out,
+            "provenance": {"inputs": [{"file": f, "sha256": file_sha256(f)} for f in files],
+                           "made_by": "trackaccel.accuracy.derive_error_quantiles",
+                           "study": "run_study(source='model', noise='realistic'), window truth from the model"}}
+
+
+def _load_quantiles() -> dict[str, dict[str, Any]]:
+    import json
+    from importlib import resources
+
+    try:
+        text = resources.files("trackaccel").joinpath("data", QUANTILES_FILE).read_text(encoding="utf-8")
+    except (FileNotFoundError, OSError):  # pragma: no cover - broken install
+        log.warning("trackaccel data file %s missing: no peak intervals", QUANTILES_FILE)
+        return {}
+    return dict(json.loads(text)["methods"])
+
+
+#: Error statistics of each method (registry names) at realistic noise, truth from the bundled
+#: model, pooled over the study's windows of seeds 1 and 2 (84 windows for ``model-fit``, one fit
+#: per whole train; 48 for the others): ``src/trackaccel/data/error_quantiles.json``.
+ERROR_STATS: dict[str, dict[str, Any]] = _load_quantiles()
+#: 2.5 % and 97.5 % quantiles of the relative peak error (registry names; the batch and
+#: ``trackaccel process`` look them up). ``quiet`` and ``fft-inverse`` have none: their lower
+#: quantile is -100 % (an interval without an upper end).
+ERROR_QUANTILES: dict[str, tuple[float, float]] = {k: (v["q025"], v["q975"]) for k, v in ERROR_STATS.items()}
+
+#: The default method (docs/accuracy.md): the model fit, with the full model's templates and one
+#: ballast stiffness per run record; needs the run's context (bogies, speed, site).
 DEFAULT_METHOD = "model-fit"
+#: The default for a record without run context (no bogies, speed or site known).
+CONTEXT_FREE_PRESET = "fft-5hz"
 #: Largest relative error of a single window expected of the default (its 97.5 % |error|
 #: quantile at realistic noise, rounded up).
 DEFAULT_WINDOW_BOUND = 0.30
+
+
+def caveat(preset: str) -> str | None:
+    """One line on what a method's peak means, from the study (None when the preset has no stats)."""
+    st = ERROR_STATS.get(preset)
+    if st is None:
+        return None
+    return (f"context-free result (no run context: bogies, speed, site unknown): preset {preset} has a measured "
+            f"bias of {100 * st['bias']:+.0f} % (spread {100 * st['spread']:.0f} %, {st['n']} synthetic windows at "
+            f"realistic noise); the true peak is likely in [p/{1 + st['q975']:.3f}, p/{1 + st['q025']:.3f}]; give "
+            f"--run N (and --catalog DIR) for the model fit")
 
 
 def peak_interval(peak_mm: float, q_lo: float, q_hi: float) -> tuple[float, float]:

@@ -455,6 +455,10 @@ PRESETS.setdefault("fft-low", {"method": "fft", "detrend": "endpoints", "taper":
                                "dc_bins": 1, "highpass_hz": 2.0, "order": 4, "highpass_domain": "frequency"})
 PRESETS.setdefault("fft-inverse", {"method": "fft-inverse", "taper": 2000, "pad": 32000, "rolloff_hz": 1.0,
                                    "rolloff_order": 2, "reg": 0.05, "highpass_hz": 0.5, "order": 4})
+#: The context-free default (docs/accuracy.md): the study's "fft 5 Hz" route, for a record whose
+#: run (bogies, speed, site) is unknown; its peak is biased low (-56 % at realistic noise).
+PRESETS.setdefault("fft-5hz", {"method": "fft", "detrend": "endpoints", "taper": 2000, "pad": 32000,
+                               "dc_bins": 1, "highpass_hz": 5.0, "order": 4, "highpass_domain": "frequency"})
 PRESETS.setdefault("quiet", {"method": "quiet", "quiet_s": 0.03, "rolloff_hz": 1.0, "rolloff_order": 2})
 #: The recommended default (docs/accuracy.md): needs the context bogies, speed_kmh, site and
 #: t_guess_s; call it on the whole run record so one stiffness serves every bogie.
