@@ -68,7 +68,7 @@ def test_calibrate_rejects_clipped_and_missing_tones(files, name, reason):
 
 
 def test_process_json_contract(files):
-    r = run("process", files / "run.txt", "--factor", "1925", "--highpass", "0", "--json")
+    r = run("process", files / "run.txt", "--preset", "thesis", "--factor", "1925", "--highpass", "0", "--json")
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     for key in ("peak_down_mm", "peak_up_mm", "peak_displacement_mm", "fs_hz", "n_samples", "parameters"):
@@ -102,7 +102,7 @@ def test_process_options_and_outputs(files):
     "args, text",
     [
         (["--factor", "1925", "--window", "10000:90000"], "outside the record"),
-        (["--factor", "1925", "--window", "100:900"], "shorter than the taper"),
+        (["--factor", "1925", "--preset", "thesis", "--window", "100:900"], "shorter than the taper"),
         (["--factor", "1925", "--window", "abc"], "FROM:TO"),
         (["--factor", "1925", "--method", "magic"], "methods: fft, time"),
         ([], "give a calibration factor"),
@@ -123,7 +123,7 @@ def test_process_errors_are_one_line_and_write_nothing(files, args, text):
 def test_record_shorter_than_taper(files):
     short = files / "short.txt"
     tio.write_ctran(Record(np.zeros(1500), FS), short)
-    r = run("process", short, "--factor", "1925")
+    r = run("process", short, "--factor", "1925", "--preset", "thesis")
     assert r.exit_code == 2 and "shorter than the taper" in r.stderr
 
 

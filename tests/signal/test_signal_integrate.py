@@ -58,7 +58,7 @@ def test_analytic_double_integration_within_1_percent(method):
 def test_analytic_with_thesis_highpass_matches_filtered_truth():
     # with the 15 Hz high-pass on, the FFT route equals the truth through the same zero-phase filter
     _, d, a = analytic()
-    res = ig.displacement(Record(a, FS, units="m/s^2"))  # thesis preset
+    res = ig.displacement(Record(a, FS, units="m/s^2"), preset="thesis")
     truth = highpass_zero_phase(d, FS, 15.0, 4)
     err = np.max(np.abs(res.record.samples - truth)[INNER]) / np.max(np.abs(truth))
     assert err < 0.01
@@ -73,7 +73,7 @@ def test_sign_is_kept_and_frequency_vector_is_correct():
     t = np.arange(N) / FS
     for f in (100.0, 12000.0):
         d, a = hann_burst(t, f, 0.08, 0.48, 1e-6)
-        res = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, taper=2000)
+        res = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, taper=2000, preset="thesis")
         inner = res.record.samples[INNER]
         assert np.max(np.abs(inner - d[INNER])) < 0.01 * 1e-6
         # the listing's two-sided vector 32000*(0:N-1)/N would put 12 kHz at 20.77 kHz for the
@@ -124,7 +124,7 @@ def test_padding_is_a_power_of_two_and_never_truncates():
     assert padded_length(16384, 0) == 16384
     assert padded_length(16384, 1) == 32768
     t = np.arange(40000) / FS
-    res = ig.displacement(Record(np.sin(2 * np.pi * 50 * t), FS, units="m/s^2"))
+    res = ig.displacement(Record(np.sin(2 * np.pi * 50 * t), FS, units="m/s^2"), preset="thesis")
     assert res.nfft == 65536 and res.record.n == 40000
 
 
@@ -142,7 +142,7 @@ def test_peaks_are_measured_on_the_flat_part_of_the_window():
     t = np.arange(N) / FS
     d = -1e-4 * np.exp(-(((t - 0.3) / 0.004) ** 2)) + 0.5e-4 * np.exp(-(((t - 0.2) / 0.004) ** 2))
     a = np.gradient(np.gradient(d, t), t)
-    res = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, dc_bins=1, window=(3000, 16000))
+    res = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, dc_bins=1, window=(3000, 16000), preset="thesis")
     assert res.peak_region == (4000, 15000)
     # the FFT route cannot return the mean over its 2^15-sample block (DC bin removed): the truth
     # without that mean is the reference (the shift is 0.35 % of the downward peak)
@@ -158,7 +158,7 @@ def test_volts_are_scaled_and_history_records_every_parameter():
     _, d, a = analytic()
     meta = ChannelMeta(run=97, site=2, source="x.txt")
     rec = Record(a / 1930.0, FS, units="V", meta=meta)
-    res = ig.displacement(rec, factor=1930.0, highpass_hz=0, taper=1000, pad=500)
+    res = ig.displacement(rec, factor=1930.0, highpass_hz=0, taper=1000, pad=500, preset="thesis")
     names = [s.name for s in res.record.history]
     assert names == ["scale", "displacement_fft"]
     p = res.record.history[-1].params
@@ -166,7 +166,7 @@ def test_volts_are_scaled_and_history_records_every_parameter():
         assert key in p
     assert p["taper"] == 1000 and p["pad"] == 500 and p["highpass_hz"] == 0
     assert res.record.units == "m"
-    ref = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, taper=1000, pad=500)
+    ref = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, taper=1000, pad=500, preset="thesis")
     np.testing.assert_allclose(res.record.samples, ref.record.samples, atol=1e-12)
     out = res.to_dict()
     for key in ("peak_down_mm", "peak_up_mm", "peak_displacement_mm", "fs_hz", "n_samples", "parameters"):
@@ -176,16 +176,16 @@ def test_volts_are_scaled_and_history_records_every_parameter():
 
 def test_polarity_flips_the_result():
     _, d, a = analytic()
-    up = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0)
-    down = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, polarity=-1)
+    up = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, preset="thesis")
+    down = ig.displacement(Record(a, FS, units="m/s^2"), highpass_hz=0, polarity=-1, preset="thesis")
     np.testing.assert_allclose(down.record.samples, -up.record.samples, atol=1e-15)
     assert down.peak_down_mm == pytest.approx(up.peak_up_mm)
 
 
 def test_frequency_domain_highpass_matches_sosfiltfilt_away_from_edges():
     _, d, a = analytic()
-    r_t = ig.displacement(Record(a, FS, units="m/s^2"), highpass_domain="time")
-    r_f = ig.displacement(Record(a, FS, units="m/s^2"), highpass_domain="frequency")
+    r_t = ig.displacement(Record(a, FS, units="m/s^2"), highpass_domain="time", preset="thesis")
+    r_f = ig.displacement(Record(a, FS, units="m/s^2"), highpass_domain="frequency", preset="thesis")
     peak = np.max(np.abs(r_t.record.samples[INNER]))
     assert np.max(np.abs(r_t.record.samples - r_f.record.samples)[INNER]) < 0.01 * peak
 
@@ -217,7 +217,7 @@ def test_registry_presets_and_errors():
     with pytest.raises(ParameterError, match="unknown preset"):
         ig.displacement(rec, preset="nope")
     with pytest.raises(ParameterError, match="no parameter 'bogus'"):
-        ig.displacement(rec, bogus=1)
+        ig.displacement(rec, bogus=1, preset="thesis")
     # a preset's shared parameters carry over to another method
     m, _, p = ig.resolve_params("time", "thesis", highpass_hz=5.0)
     assert m == "time" and p["highpass_hz"] == 5.0 and p["taper"] == 2000 and "dc_bins" not in p
@@ -226,15 +226,15 @@ def test_registry_presets_and_errors():
 def test_bad_parameters_raise_parameter_error():
     rec = Record(np.ones(1500), FS, units="m/s^2")
     with pytest.raises(ParameterError, match="shorter than the taper"):
-        ig.displacement(rec)  # 1500 samples < 2000-point taper
+        ig.displacement(rec, preset="thesis")  # 1500 samples < 2000-point taper
     rec = Record(np.ones(5000), FS, units="m/s^2")
     with pytest.raises(ParameterError, match="outside the record"):
-        ig.displacement(rec, window=(1000, 6000))
+        ig.displacement(rec, window=(1000, 6000), preset="thesis")
     with pytest.raises(ParameterError, match="shorter than the taper"):
-        ig.displacement(rec, window=(1000, 2500))
+        ig.displacement(rec, window=(1000, 2500), preset="thesis")
     with pytest.raises(ParameterError, match="calibration factor"):
-        ig.displacement(Record(np.ones(5000), FS, units="V"))
+        ig.displacement(Record(np.ones(5000), FS, units="V"), preset="thesis")
     with pytest.raises(ParameterError, match="high-pass corner"):
-        ig.displacement(rec, highpass_hz=20000.0)
+        ig.displacement(rec, highpass_hz=20000.0, preset="thesis")
     with pytest.raises(ParameterError, match="dc_bins"):
-        ig.displacement(rec, dc_bins=0)
+        ig.displacement(rec, dc_bins=0, preset="thesis")

@@ -25,7 +25,7 @@ def result(keep_stages=True):
     a = np.gradient(np.gradient(d, t), t)
     meta = ChannelMeta(run=97, site=2, date="1990-11-13", source="/x/R97Z.txt",
                        extra={"vehicle": "AQMH 4228", "speed_kmh": 110, "letter": "Z"})
-    return displacement(Record(a / 1925, FS, meta=meta), factor=1925, highpass_hz=0, keep_stages=keep_stages)
+    return displacement(Record(a / 1925, FS, meta=meta), factor=1925, highpass_hz=0, keep_stages=keep_stages, preset="thesis")
 
 
 def test_displacement_figure_is_fig_4_19():

@@ -349,8 +349,23 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
-#: Preset used when neither a method nor a preset is named.
-DEFAULT_PRESET = "thesis"
+#: Preset used when neither a method nor a preset is named and the run's context is given
+#: (``bogies``, ``speed_kmh``, ``site``, ``t_guess_s``): the model fit, the most accurate method of
+#: the accuracy study (docs/accuracy.md: MARE 7 % at realistic noise against 83 % for the thesis's
+#: route). Registered by :mod:`trackaccel.signal.methods_extra` (imported at the end of this module).
+DEFAULT_PRESET = "model-fit"
+#: Preset used when neither a method nor a preset is named and the record has no run context:
+#: FFT integration with a 5 Hz corner (bias -56 %, spread 22 %: the narrowest interval of the
+#: context-free routes in the study; docs/accuracy.md). ``thesis`` stays the thesis's exact steps.
+CONTEXT_FREE_PRESET = "fft-5hz"
+#: Parameters that carry a run's context (what passed the sleeper, how fast, where).
+CONTEXT_KEYS = ("bogies", "speed_kmh", "site", "t_guess_s")
+
+
+def default_preset(has_context: bool) -> str:
+    """The preset a call without method or preset runs: :data:`DEFAULT_PRESET` with the run's
+    context, :data:`CONTEXT_FREE_PRESET` without."""
+    return DEFAULT_PRESET if has_context else CONTEXT_FREE_PRESET
 
 
 def resolve_params(method: str | None = None, preset: str | None = None, **overrides: Any) -> tuple[str, str | None, dict[str, Any]]:
@@ -404,6 +419,9 @@ class DisplacementResult:
     nfft : int or None
     stages : dict or None
         Intermediate signals (``keep_stages=True``): input volts/acceleration and the method's.
+    fit : dict or None
+        What a fitting method found (``model-fit``: ``kb_fit_n_per_m``, ``scales``,
+        ``t_fit_s``, ``band_rms_residual``).
     """
 
     record: Record
@@ -416,6 +434,7 @@ class DisplacementResult:
     peaks: Excursions
     nfft: int | None = None
     stages: dict[str, Any] | None = field(default=None, repr=False)
+    fit: dict[str, Any] | None = None
 
     @property
     def peak_down_mm(self) -> float:
@@ -454,6 +473,7 @@ class DisplacementResult:
             "peak_region_samples": list(self.peak_region),
             "nfft": self.nfft,
             "parameters": dict(self.params),
+            "fit": self.fit,
             "history": r.history_dicts(),
         }
 
@@ -505,7 +525,10 @@ def displacement(
     method : str, optional
         A name in :data:`METHODS`; default the preset's.
     preset : str, optional
-        A name in :data:`PRESETS`; default :data:`DEFAULT_PRESET` when no method is named.
+        A name in :data:`PRESETS`. When neither a method nor a preset is named:
+        :data:`DEFAULT_PRESET` (``model-fit``) if ``bogies`` (the run's context) are given, else
+        :data:`CONTEXT_FREE_PRESET` (``fft-5hz``, biased low: docs/accuracy.md). ``thesis``
+        reproduces the thesis's steps.
     factor : float [m/s^2 per V], optional
         Calibration factor for a record in volts.
     window : (int, int), optional
@@ -534,6 +557,17 @@ def displacement(
     """
     if polarity not in (1, -1):
         raise ParameterError(f"polarity must be 1 or -1, got {polarity!r}")
+    if method is None and preset is None:
+        has_context = params.get("bogies") not in (None, (), [])
+        preset = default_preset(has_context)
+        if not has_context:
+            import logging
+
+            for k in CONTEXT_KEYS:  # context without bogies cannot be used by the fallback
+                params.pop(k, None)
+            logging.getLogger("trackaccel").info(
+                "%s: no run context (bogies, speed, site): context-free preset %s",
+                record.meta.source or "<record>", preset)
     mname, pname, p = resolve_params(method, preset, **params)
     acc_rec = to_acceleration(record, factor)
     src = record.meta.source or "<record>"
@@ -565,11 +599,18 @@ def displacement(
         peaks=ex,
         nfft=info.get("nfft"),
         stages=stages,
+        fit={k: info[k] for k in _FIT_KEYS if k in info} or None,
     )
 
 
+_FIT_KEYS = ("kb_fit_n_per_m", "scales", "t_fit_s", "band_rms_residual")
+
+
 __all__ = [
+    "CONTEXT_FREE_PRESET",
+    "CONTEXT_KEYS",
     "DEFAULT_PRESET",
+    "default_preset",
     "METHODS",
     "PRESETS",
     "DisplacementResult",
@@ -582,3 +623,6 @@ __all__ = [
     "time_double_integrate",
     "to_acceleration",
 ]
+
+# the better methods (model-fit, the default; fft-5hz, the context-free default) register here
+import trackaccel.signal.methods_extra  # noqa: E402,F401
