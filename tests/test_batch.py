@@ -424,6 +424,7 @@ def test_interval_from_the_accuracy_study_quantiles(recordings, tmp_path, monkey
 
     rec_dir, _ = recordings
     out = tmp_path / "out"
+    monkeypatch.delitem(accuracy.ERROR_QUANTILES, "thesis", raising=False)  # as if never studied
     a = _batch(rec_dir, out)
     df = B.read_results(out)
     assert df["peak_low_mm"].is_null().all() and df["peak_high_mm"].is_null().all()  # no study: no interval

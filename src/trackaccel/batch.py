@@ -8,9 +8,13 @@ catalog), optionally with the synthetic ground truth ``R<run>.truth.parquet`` be
 
 1. calibrates each test day from its tone (:func:`trackaccel.signal.calibrate.calibrate`);
 2. cuts each run into its bogie windows from the catalog (:meth:`Catalog.windows_for_run`);
-3. integrates every window with the registry's method (:func:`trackaccel.signal.integrate
-   .displacement`: its default preset unless a method or preset is named) and measures the peak
-   of every vehicle's part of the window;
+3. integrates with the registry's method (:func:`trackaccel.signal.integrate.displacement`).
+   The default (no method or preset named) is ``model-fit``, fitted ONCE to the whole run
+   record with every bogie of the day's consist placed in time from the catalog
+   (:func:`run_bogies`), the run's speed and site, so one ballast stiffness serves the whole
+   train; each window's peaks are read off the fitted displacement. Every other method (e.g.
+   ``--preset thesis``) runs window by window, as the thesis did. Each peak gets its interval
+   from the method's error quantiles (:data:`trackaccel.accuracy.ERROR_QUANTILES`);
 4. writes one Parquet partition per run, ``<out>/site=<N>/run=<M>/part.parquet``, atomically
    (:func:`trackaccel.fsutil.atomic_path`), and a manifest and a flat CSV copy of the whole
    table beside them.
@@ -388,6 +392,46 @@ class RunTask:
     partition: str
     key: str
     plots_dir: str | None = None
+    #: Every bogie of the run's consist placed in time (``preset``, ``axle_load_t``,
+    #: ``t_centre_s`` from the record start, ``owner``): the whole-run model fit's context.
+    bogies: tuple[dict[str, Any], ...] = ()
+
+
+#: Methods fitted once to the whole run record (one ballast stiffness for every bogie of the
+#: train) instead of window by window: the accuracy study halves the error that way.
+WHOLE_RUN_METHODS = ("model-fit",)
+
+
+def run_bogies(catalog, run: int) -> tuple[dict[str, Any], ...]:
+    """Every bogie of a run placed in time from the catalog (consist, windows, speed).
+
+    Returns
+    -------
+    tuple of dict
+        ``owner``, ``which``, ``preset``, ``axle_load_t`` [t] and ``t_centre_s`` [s from the
+        record start], in passing order (:func:`trackaccel.synth.recording.plan_run`).
+    """
+    from trackaccel.synth.recording import plan_run
+
+    plan = plan_run(catalog, run)
+    return tuple(sorted((b.to_dict() for b in plan.bogies), key=lambda b: b["t_centre_s"]))
+
+
+def whole_run_context(bogies: Iterable[dict[str, Any]], n: int, fs: float, speed_kmh: float,
+                      site: int) -> dict[str, Any]:
+    """The ``model-fit`` context of a whole run record: the bogies whose centre passes within the
+    record (half a second of margin), their passing times, the run's speed and site.
+
+    Bogies are ``(preset, axle_load_t)`` tuples so the history stays JSON-serialisable.
+    """
+    dur = n / fs
+    sel = [b for b in bogies if -0.5 <= float(b["t_centre_s"]) <= dur + 0.5]
+    if not sel:
+        raise ParameterError(f"no bogie of the run passes within the record ({dur:.3f} s)")
+    return {"bogies": tuple((str(b["preset"]), None if b["axle_load_t"] is None else float(b["axle_load_t"]))
+                            for b in sel),
+            "t_guess_s": tuple(float(b["t_centre_s"]) for b in sel),
+            "speed_kmh": float(speed_kmh), "site": int(site)}
 
 
 def _owner_id(owner: str) -> str:
@@ -559,18 +603,31 @@ def process_run(task: RunTask) -> dict[str, Any]:
     plots: list[tuple[str, Any, Any, list]] = []
     steps: list[dict[str, Any]] = []
     factor = float(task.calibration["factor"])
+    whole = None
+    if task.method in WHOLE_RUN_METHODS:  # one fit for the whole run, each window read off it
+        try:
+            ctx = whole_run_context(task.bogies, rec.n, rec.fs, task.speed_kmh, task.site)
+            whole = displacement(rec, task.method, preset=task.preset, factor=factor, window=(0, rec.n),
+                                 polarity=task.polarity, **task.params, **ctx)
+        except ParameterError as err:
+            raise InputError(path, f"whole-run {task.method}: {err}") from None
     for win in task.windows:
         s = int(round(float(win["start_s"]) * rec.fs))
         e = int(round(float(win["end_s"]) * rec.fs))
         owners = str(win["vehicles"]).split("|")
-        ctx = _window_context(task, win, owners, defaults)
-        try:
-            res = displacement(rec, task.method, preset=task.preset, factor=factor, window=(s, e),
-                               polarity=task.polarity, **task.params, **ctx)
-        except ParameterError as err:
-            raise InputError(path, f"window {win['letter']}: {err}") from None
+        if whole is not None:
+            res = whole
+        else:
+            ctx = _window_context(task, win, owners, defaults)
+            try:
+                res = displacement(rec, task.method, preset=task.preset, factor=factor, window=(s, e),
+                                   polarity=task.polarity, **task.params, **ctx)
+            except ParameterError as err:
+                raise InputError(path, f"window {win['letter']}: {err}") from None
         if not steps:  # the steps (read, scale, integrate) are the same for every window
             steps.extend(res.record.history_dicts())
+            if res.fit:
+                steps.append({"name": "fit_result", "params": _jsonable(res.fit)})
         d = res.record.samples
         a, b = res.peak_region
         a, b = max(a, s), min(b, e)
@@ -948,18 +1005,27 @@ def run_batch(
             log.error("%s", msg)
             continue
         owners = _consist_info(cat, test)
+        bogies: tuple[dict[str, Any], ...] = ()
+        if mname in WHOLE_RUN_METHODS:
+            try:
+                bogies = run_bogies(cat, run)
+            except TrackaccelError as err:
+                failed.append({"file": str(path), "error": f"{path}: {err}"})
+                log.error("%s: %s", path, err)
+                continue
         calib = {"factor": day.factor, "source": day.source, "sha256": day.sha256, "quality": day.quality,
                  "key": day.key}
         key = params_hash({
             "version": SCHEMA_VERSION, "input": sha, "calibration": day.key, "method": mname,
             "params": _jsonable(mparams), "quantiles": quant, "polarity": polarity,
             "catalog": {"run": _clean_dict(info), "windows": wins, "owners": owners}, "truth": tsha,
+            "whole_run": _jsonable(bogies) if bogies else None,
         })
         task = RunTask(run=run, test=test, site=site, speed_kmh=float(info["speed_kmh"]), date=str(info["date"]),
                        path=str(path), sha256=sha, windows=wins, owners=owners, calibration=calib,
                        method=mname, preset=pname, params=mparams, quantiles=quant, polarity=polarity,
                        truth_path=str(tpath) if tpath else None, truth_sha256=tsha, partition=str(part),
-                       key=key, plots_dir=str(plots) if plots else None)
+                       key=key, plots_dir=str(plots) if plots else None, bogies=bogies)
         up_to_date = (not force and part.is_file() and partition_key(part) == key
                       and (not plots or all(_plot_path(task, str(w["letter"])).is_file() for w in wins)))
         if up_to_date:
@@ -1089,7 +1155,7 @@ def read_results(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str
 
 __all__ = [
     "COLUMNS", "SCHEMA_VERSION", "BatchResult", "DayCalibration", "Inventory", "RunTask",
-    "bogie_times", "calibrate_day", "clipped_mask", "calibration_params", "discover", "error_quantiles", "partition_key",
+    "WHOLE_RUN_METHODS", "bogie_times", "calibrate_day", "run_bogies", "whole_run_context", "clipped_mask", "calibration_params", "discover", "error_quantiles", "partition_key",
     "partition_metadata",
     "process_run", "read_results", "resolve_method", "run_batch", "window_figure",
 ]

@@ -35,9 +35,10 @@ def _text(res) -> str:
 @click.option("--out", "out_dir", default="results", show_default=True, type=click.Path(path_type=Path),
               help="Results folder: site=N/run=M/part.parquet, _results.csv, _manifest.json.")
 @click.option("--method", default=None, metavar="NAME",
-              help="Integration method of the registry (fft, time, quiet, ...). Default: the default preset's.")
+              help="Integration method of the registry (fft, time, quiet, model-fit, ...). Default: model-fit, "
+                   "fitted once per run record.")
 @click.option("--preset", default=None, metavar="NAME",
-              help="Named parameter set (thesis, time-domain, ...). Not with --method.")
+              help="Named parameter set (model-fit [default], thesis, fft-5hz, fft-low, quiet, ...). Not with --method.")
 @click.option("--executor", default="local", show_default=True, metavar="SPEC",
               help="local (process pool), serial, dask-local or dask://HOST:PORT.")
 @click.option("--force", is_flag=True, help="Recompute every run, even those up to date.")
@@ -49,6 +50,15 @@ def _text(res) -> str:
 def batch(recordings_dir, catalog_dir, out_dir, method, preset, executor, force, plots_dir, windows, as_json):
     """Calibrate each test day from its tone, cut each run into its bogie windows from the
     catalog, integrate every window and write one results table (thesis 4.7-4.10).
+
+    The default method is the model fit (docs/accuracy.md: MARE 7 % at realistic noise on the
+    study's windows, against -83 % bias for the thesis's 15 Hz route): the bundled model's
+    sleeper response is fitted ONCE to each whole run record, every bogie of the day's consist
+    placed in time from the catalog, at the run's speed and site, so one ballast stiffness
+    serves the whole train; each window's peaks are read off the fitted displacement. Every
+    other method or preset (--preset thesis: the thesis's exact steps) runs window by window.
+    Each peak comes with its 95 % interval (peak_low_mm, peak_high_mm) from the method's
+    measured error quantiles.
 
     RECORDINGS_DIR (default raw/recordings) holds R<run>.<ext> recordings (CTRAN text, Parquet,
     MAT, CSV), one R<calibration run>_tone.<ext> tone per test day and, for synthetic runs,
