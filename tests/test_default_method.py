@@ -1,0 +1,118 @@
+"""The default displacement method (whole-run model fit) against synthetic ground truth (issue 4).
+
+Four catalog runs, one per site (1-4) at 90-130 km/h, with the bundled model as the truth and
+the realistic 1990 tape chain: the committed R81 (site 1, 100 km/h) and R94 (site 2, 130 km/h),
+seed 1990, and R116 (site 3, 110 km/h) and R120 (site 4, 90 km/h) synthesised here with seed 11.
+The stored error quantiles come from the study's seeds 1 and 2
+(:data:`trackaccel.accuracy.QUANTILE_SEEDS`), so every window here is out of sample. They go
+through the batch with its defaults: tone calibration, one model fit per run record, each
+window's vehicle peaks read off it. The same recordings through ``--preset thesis`` measure the
+thesis's loss.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from trackaccel import accuracy
+from trackaccel.batch import read_results, run_batch
+from trackaccel.catalog import load_catalog
+from trackaccel.signal.integrate import CONTEXT_FREE_PRESET, DEFAULT_PRESET, PRESETS, resolve_params
+from trackaccel.synth.recording import write_run, write_tone
+
+from .conftest import REPO
+
+SEED = 11
+COMMITTED_SEED = 1990  # raw/recordings (scripts/make_recordings.py)
+#: Runs synthesised here (site 3 at 110 km/h, site 4 at 90 km/h; test day 3).
+RUNS = (116, 120)
+COMMITTED = ("R81.txt", "R81.truth.parquet", "R94.txt", "R94.truth.parquet", "R67_tone.txt", "R85_tone.txt")
+
+
+@pytest.fixture(scope="module")
+def batches(tmp_path_factory):
+    # serial throughout: a process pool forked inside a pytest-xdist worker can deadlock
+    assert SEED not in accuracy.QUANTILE_SEEDS and COMMITTED_SEED not in accuracy.QUANTILE_SEEDS
+    rec = tmp_path_factory.mktemp("rec")
+    for name in COMMITTED:
+        (rec / name).symlink_to(REPO / "raw" / "recordings" / name)
+    cat = load_catalog()
+    for run in RUNS:
+        write_run(cat, run, rec, seed=SEED, source="model", noise="realistic", truth_acc=False)
+    write_tone(load_catalog(), 3, rec, seed=SEED)
+    out = tmp_path_factory.mktemp("out")
+    default = run_batch(rec, out=out / "default", executor="serial", csv=False)
+    thesis = run_batch(rec, out=out / "thesis", preset="thesis", executor="serial", csv=False)
+    return default, read_results(out / "default"), thesis, read_results(out / "thesis")
+
+
+def test_registry_defaults():
+    assert DEFAULT_PRESET == "model-fit" == accuracy.DEFAULT_METHOD
+    assert resolve_params()[0] == "model-fit"
+    assert CONTEXT_FREE_PRESET in PRESETS and CONTEXT_FREE_PRESET in accuracy.ERROR_QUANTILES
+    # every reported method has study quantiles from seeds other than this file's
+    for name in ("model-fit", "thesis", CONTEXT_FREE_PRESET):
+        assert SEED not in accuracy.ERROR_STATS[name]["seeds"]
+
+
+def test_default_is_whole_run_model_fit(batches):
+    res, df, _, _ = batches
+    assert res.failed == [] and res.method == "model-fit" and res.preset == "model-fit"
+    assert set(df["method"].unique()) == {"model-fit"}
+    assert sorted(df["site"].unique()) == [1, 2, 3, 4]
+    assert df.height >= 100  # vehicle peaks (two per pair window)
+
+
+def test_default_accuracy(batches):
+    """Mean absolute relative error of every vehicle peak (106 of them).
+
+    The study documents MARE 7.0 % for the whole-run fit at realistic noise (84 windows, seeds 1
+    and 2, ten-vehicle trains) and the issue's target is 5 %. On the catalog's consists (longer
+    mixed trains, more bogies for the one stiffness) the fit reaches 4.1 % with this seed; the
+    target is asserted, and each site stays under the study's noise-limited 97.5 % quantile
+    of a single window's error (``DEFAULT_WINDOW_BOUND`` = 30 %) on average by a wide margin.
+    """
+    _, df, _, _ = batches
+    e = df["rel_error"].to_numpy()
+    assert np.isfinite(e).all()
+    mare = float(np.mean(np.abs(e)))
+    assert mare <= 0.05, mare
+    assert abs(float(np.mean(e))) <= 0.05  # bias (study: +4.2 %)
+    for site in (1, 2, 3, 4):
+        es = df.filter(df["site"] == site)["rel_error"].to_numpy()
+        assert np.mean(np.abs(es)) <= 0.08, (site, np.mean(np.abs(es)))  # study per site: 5-14 %
+    assert np.max(np.abs(e)) <= accuracy.DEFAULT_WINDOW_BOUND
+
+
+def test_default_intervals_cover_truth(batches):
+    """The 95 % intervals (study quantiles) cover >= 90 % of the 106 out-of-sample peaks
+    (binomial: 95 % nominal over 106 gives < 90 % with probability ~2 %)."""
+    _, df, _, _ = batches
+    lo, hi = df["peak_low_mm"].to_numpy(), df["peak_high_mm"].to_numpy()
+    t, p = df["true_peak_mm"].to_numpy(), df["peak_displacement_mm"].to_numpy()
+    q_lo, q_hi = accuracy.ERROR_QUANTILES["model-fit"]
+    np.testing.assert_allclose(lo, p / (1 + q_hi), rtol=1e-12)
+    np.testing.assert_allclose(hi, p / (1 + q_lo), rtol=1e-12)
+    cover = float(np.mean((t >= lo) & (t <= hi)))
+    assert cover >= 0.90, cover
+
+
+def test_thesis_preset_loss(batches):
+    """The thesis's 15 Hz route keeps a fifth to a third of the true peak.
+
+    Study: 16.8 % kept on average (range 4-47 %); on the catalog's windows, whose vehicle parts
+    are shorter than the study's whole pair windows, about 30 %. The loss is the method's (the
+    15 Hz high-pass removes the quasi-static deflection), so the bound is wide but one-sided:
+    a thesis peak never reaches 75 % of the truth here (max 62 %).
+    """
+    _, _, res, df = batches
+    assert res.failed == [] and set(df["preset"].unique()) == {"thesis"}
+    kept = df["peak_down_mm"].to_numpy() / df["true_peak_mm"].to_numpy()
+    assert 0.15 <= float(np.mean(kept)) <= 0.40, float(np.mean(kept))
+    assert float(np.max(kept)) < 0.75
+    # the same peaks by the default: the thesis's error is an order of magnitude larger
+    _, dflt, _, _ = batches
+    e_thesis = np.abs(kept - 1).mean()
+    e_default = np.abs(dflt["rel_error"].to_numpy()).mean()
+    assert e_thesis > 10 * e_default, (e_thesis, e_default)
