@@ -355,11 +355,13 @@ def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
         dofs[3] = -1
 
 
-# Step bookkeeping shared by the Newmark kernel below and the Zhai kernel of :mod:`.explicit`
-# (small compiled helpers called from both step loops; the results are bit for bit those of the
-# former inline loops, the kernels ~5-8 % slower).
+# Step bookkeeping shared by the Newmark kernel below and the Zhai kernel of :mod:`.explicit`.
+# ``inline="always"`` inlines them in numba's IR, so the results are bit for bit those of the
+# former inline loops (the kernels measured ~5-7 % slower all the same: benchmarks/bench_model.py).
+# NOTE numba's cache does not see edits to a helper called from another file: after changing one,
+# delete src/trackaccel/model/__pycache__/explicit.*.nbi/.nbc (or touch explicit.py).
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _contact_rows(xt, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
                   doff, drow, wrow, dwrow, dofs, wts, dws, r, rs):
     """Rows of ``B`` under the four wheels, at ``xt + wheel_off`` [m]: DOFs, weights, slope weights
@@ -384,7 +386,7 @@ def _contact_rows(xt, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, sp
         rs[j] = sl
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, ua, ub):
     """Add the step's discrete work of the moving contact to ``W`` [J] and return it.
 
@@ -411,7 +413,7 @@ def _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, ua, ub):
     return W
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _record_contact(step, F, rs, dofs, dws, u, Fc, Sl):
     """Store the contact forces [N] and the slopes under the wheels [-] of ``step``."""
     for j in range(4):
@@ -424,7 +426,7 @@ def _record_contact(step, F, rs, dofs, dws, u, Fc, Sl):
         Sl[step, j] = s
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _seat_start(seats, u, v, vseat, seat_min):
     """Initial seat velocities [m/s] and running minima of the seat displacements [m]."""
     for q in range(seats.shape[0]):
@@ -433,7 +435,7 @@ def _seat_start(seats, u, v, vseat, seat_min):
             seat_min[q] = u[seats[q]]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min):
     """Trapezoidal ballast damper energy ``Eb`` [J] and seat minima [m] over one step."""
     for q in range(seats.shape[0]):
@@ -445,7 +447,7 @@ def _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min):
             seat_min[q] = uq
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _dissipation_power(Cp, Ci, Cd, v, cv):
     """Damping power ``v . C v`` [W] (``cv`` receives ``C v``)."""
     _csr_matvec(Cp, Ci, Cd, v, cv)
@@ -455,7 +457,7 @@ def _dissipation_power(Cp, Ci, Cd, v, cv):
     return p
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, inline="always")
 def _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W):
     """Every ``store_every`` steps, store the state, dissipation and work; return the row count."""
     if step % store_every == 0:
