@@ -56,7 +56,7 @@ def test_registry_defaults():
         assert SEED not in accuracy.ERROR_STATS[name]["seeds"]
 
 
-def test_default_is_whole_run_model_fit(batches):
+def _check_whole_run_model_fit(batches):
     res, df, _, _ = batches
     assert res.failed == [] and res.method == "model-fit" and res.preset == "model-fit"
     assert set(df["method"].unique()) == {"model-fit"}
@@ -64,7 +64,7 @@ def test_default_is_whole_run_model_fit(batches):
     assert df.height >= 100  # vehicle peaks (two per pair window)
 
 
-def test_default_accuracy(batches):
+def _check_accuracy(batches):
     """Mean absolute relative error of every vehicle peak (106 of them).
 
     The study documents MARE 7.0 % for the whole-run fit at realistic noise (84 windows, seeds 1
@@ -85,7 +85,7 @@ def test_default_accuracy(batches):
     assert np.max(np.abs(e)) <= accuracy.DEFAULT_WINDOW_BOUND
 
 
-def test_default_intervals_cover_truth(batches):
+def _check_coverage(batches):
     """The 95 % intervals (study quantiles) cover >= 90 % of the 106 out-of-sample peaks
     (binomial: 95 % nominal over 106 gives < 90 % with probability ~2 %)."""
     _, df, _, _ = batches
@@ -98,7 +98,7 @@ def test_default_intervals_cover_truth(batches):
     assert cover >= 0.90, cover
 
 
-def test_thesis_preset_loss(batches):
+def _check_thesis_loss(batches):
     """The thesis's 15 Hz route keeps a fifth to a third of the true peak.
 
     Study: 16.8 % kept on average (range 4-47 %); on the catalog's windows, whose vehicle parts
@@ -116,3 +116,67 @@ def test_thesis_preset_loss(batches):
     e_thesis = np.abs(kept - 1).mean()
     e_default = np.abs(dflt["rel_error"].to_numpy()).mean()
     assert e_thesis > 10 * e_default, (e_thesis, e_default)
+
+
+def _check_process_cli(batches, tmp_path):
+    """``trackaccel process``: model fit from the record's run, ``--run``, and the context-free
+    fallback with its caveat (stderr, one line; JSON)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from trackaccel.cli import main
+    from trackaccel.io import read, write_parquet
+    from trackaccel.record import ChannelMeta, Record
+    from trackaccel.synth.recording import read_truth
+
+    _, df, _, _ = batches
+    factor = float(df.filter(df["run"] == 81)["calibration_factor"][0])
+    src = REPO / "raw" / "recordings" / "R81.txt"
+    _, disp, _ = read_truth(REPO / "raw" / "recordings" / "R81.truth.parquet")
+    true_peak = 1e3 * float(np.max(np.abs(disp)))
+
+    def run(*args):
+        return CliRunner().invoke(main, ["process", *map(str, args), "--factor", str(factor), "--json"])
+
+    r = run(src)
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    for key in ("peak_down_mm", "peak_up_mm", "peak_displacement_mm", "fs_hz", "n_samples", "parameters",
+                "method", "preset", "caveat", "peak_interval_mm"):
+        assert key in d
+    assert (d["method"], d["preset"], d["caveat"]) == ("model-fit", "model-fit", None)
+    lo, hi = d["peak_interval_mm"]
+    assert lo <= true_peak <= hi and abs(d["peak_down_mm"] / true_peak - 1) < accuracy.DEFAULT_WINDOW_BOUND
+    assert r.stderr == ""
+    # the same samples without run metadata: context-free, caveat on stderr and in the JSON
+    rec = read(src)
+    bare = tmp_path / "bare.parquet"
+    write_parquet(Record(rec.samples, rec.fs, units="V", meta=ChannelMeta()), bare)
+    r = run(bare)
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert (d["method"], d["preset"]) == ("fft", CONTEXT_FREE_PRESET)
+    assert "bias of -56 %" in d["caveat"] and len(r.stderr.strip().splitlines()) == 1
+    assert d["caveat"] in r.stderr
+    lo, hi = d["peak_interval_mm"]
+    assert d["peak_down_mm"] < true_peak and lo < hi
+    # --run gives the context back
+    r = run(bare, "--run", "81")
+    d = json.loads(r.stdout)
+    assert d["method"] == "model-fit" and d["caveat"] is None and d["context"]["site"] == 1
+    # --preset thesis: the thesis's steps, its loss
+    d = json.loads(run(src, "--preset", "thesis").stdout)
+    assert d["preset"] == "thesis" and d["parameters"]["highpass_hz"] == 15.0 and d["peak_down_mm"] < 0.5 * true_peak
+    # an unknown run given explicitly is an error, one line
+    r = CliRunner().invoke(main, ["process", str(bare), "--factor", "1", "--run", "999"])
+    assert r.exit_code == 2 and "run 999" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_default_method_on_synthetic_runs(batches, tmp_path):
+    """Every check on the one set of batches (one test, so pytest-xdist builds the fixture once)."""
+    _check_whole_run_model_fit(batches)
+    _check_accuracy(batches)
+    _check_coverage(batches)
+    _check_thesis_loss(batches)
+    _check_process_cli(batches, tmp_path)
