@@ -110,9 +110,7 @@ def test_ballast_damping_default_is_the_thesis_derivation():
 
     from trackaccel.model.params import ZETA_B_LOGDEC, ZETA_B_THESIS
 
-    f = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "field" / "damping_peaks.csv"
-    if not f.is_file():
-        pytest.skip("shared field tables not present")
+    f = Path(__file__).resolve().parents[2] / "raw" / "catalog" / "damping_peaks.csv"
     with open(f, encoding="utf-8") as fh:
         rows = [(abs(float(r["peak_1st_x0_v"])), abs(float(r["peak_3rd_x2_v"]))) for r in csv.DictReader(fh)]
     thesis = sum(math.log10(a / b) / 2 for a, b in rows) / len(rows)

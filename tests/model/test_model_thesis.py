@@ -1,6 +1,6 @@
 """The model with the thesis's fitted ballast stiffness reproduces the measured displacements.
 
-Table 4.3 (``shared/data/field/site_displacements_110.csv``): peak sleeper displacement at 110 km/h
+Table 4.3 (``raw/catalog/site_displacements_110.csv``): peak sleeper displacement at 110 km/h
 per site from the double-integrated accelerometers. Section 4.11.6 gives the ballast stiffness the
 thesis fitted per site (35, 17, 43, 43 MN/m) with its model. Our model, with those stiffnesses and
 the site's weld profile, must land near the measurements: the thesis fitted ONE stiffness per site
@@ -16,7 +16,7 @@ import pytest
 from trackaccel.model.params import SITE_KB, default_params
 from trackaccel.model.simulate import simulate
 
-TABLE = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "field" / "site_displacements_110.csv"
+TABLE = Path(__file__).resolve().parents[2] / "raw" / "catalog" / "site_displacements_110.csv"
 DEFECT = {1: "site1", 2: "site2", 3: "none", 4: "site4"}
 
 
@@ -26,7 +26,6 @@ def _measured(vehicle_prefix):
                 if r["source"].startswith(vehicle_prefix)}
 
 
-@pytest.mark.skipif(not TABLE.is_file(), reason="shared field tables not present")
 def test_aqmh4228_reproduces_table_4_3_with_the_fitted_stiffness():
     meas = _measured("AQMH 4228")
     model = {}
