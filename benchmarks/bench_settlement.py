@@ -51,7 +51,11 @@ def main() -> None:
         "warmup_single_run_s": round(warm, 3),
         "wall_time_s": round(wall, 3),
         "seconds_per_run_per_worker": round(wall * res.parameters["executor"]["workers"] / res.model_runs, 3),
+        # baseline in this process: the warm-up single run (compiled kernels loaded) times the runs
+        "serial_estimate_s": round(warm * res.model_runs, 3),
+        "speedup_vs_serial_estimate": round(warm * res.model_runs / wall, 2),
         "target_s": TARGET_S,
+        "wall_over_target": round(wall / TARGET_S, 3),
         "met": wall < TARGET_S,
         "peak_energy_j_per_sleeper": max(res.energy_j_per_sleeper),
         "peak_settlement_mm": max(res.settlement_mm_per_sleeper),
