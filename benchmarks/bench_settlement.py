@@ -38,6 +38,10 @@ def main() -> None:
     t0 = time.perf_counter()
     run_energy(cell_params(params, cells[0]))
     warm = time.perf_counter() - t0
+    # baseline: the same run again, kernels warm, on one core in this process
+    t0 = time.perf_counter()
+    run_energy(cell_params(params, cells[0]))
+    single = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = settlement_study(params, cells, site=args.site, executor=args.executor)
     wall = time.perf_counter() - t0
@@ -51,9 +55,10 @@ def main() -> None:
         "warmup_single_run_s": round(warm, 3),
         "wall_time_s": round(wall, 3),
         "seconds_per_run_per_worker": round(wall * res.parameters["executor"]["workers"] / res.model_runs, 3),
-        # baseline in this process: the warm-up single run (compiled kernels loaded) times the runs
-        "serial_estimate_s": round(warm * res.model_runs, 3),
-        "speedup_vs_serial_estimate": round(warm * res.model_runs / wall, 2),
+        # baseline in this process: one warm single run on one core, times the number of runs
+        "single_run_s": round(single, 3),
+        "serial_estimate_s": round(single * res.model_runs, 3),
+        "speedup_vs_serial_estimate": round(single * res.model_runs / wall, 2),
         "target_s": TARGET_S,
         "wall_over_target": round(wall / TARGET_S, 3),
         "met": wall < TARGET_S,
