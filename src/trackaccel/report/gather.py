@@ -50,13 +50,18 @@ def _run_of(path: Path) -> int | None:
 
 
 def site_record_files(records: str | os.PathLike[str], catalog: Any, site: int) -> list[Path]:
-    """Record files in ``records`` (not recursive) whose name starts with a run of ``site`` (``R97Z.txt``)."""
+    """Record files in ``records`` (not recursive) whose name starts with a run of ``site`` (``R97Z.txt``).
+
+    Synthetic truth files (``R97Z.truth.parquet``) beside the records are not records: left out.
+    """
     folder = Path(records)
     if not folder.is_dir():
         return []
     site_runs = set(catalog.runs.filter(pl.col("site") == site)["run"].to_list())
     out = []
     for p in sorted(folder.iterdir()):
+        if p.name.lower().endswith(".truth.parquet"):  # a synthetic record's truth, not a record
+            continue
         if p.is_file() and p.suffix.lower() in RECORD_SUFFIXES and _run_of(p) in site_runs:
             out.append(p)
     return out
