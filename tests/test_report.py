@@ -20,6 +20,7 @@ from trackaccel.report import (
     thesis_calibrations,
     write_index,
 )
+from trackaccel.synth.recording import read_truth
 
 from .conftest import REPO
 
@@ -83,7 +84,13 @@ def test_report_content_and_units(site2):
     # the synthetic record is labelled as such, with its true peak beside the estimate
     assert "SYNTHETIC" in html
     run = kw["runs"][0]
-    assert run.synthetic and run.truth_peak_mm == pytest.approx(1.4728)
+    # the true peak shown is the record's own: the downward peak of the truth file beside it
+    # (stored to 4 decimals of a mm in the record's metadata)
+    _, disp, _ = read_truth(RECORDS / "R97Z.truth.parquet")
+    assert run.synthetic and run.truth_peak_mm == pytest.approx(-disp.min() * 1e3, abs=6e-5)
+    # the truth file beside the record is not taken for a record
+    assert not any("truth" in s for s in kw["skipped"])
+    assert [Path(r.source).name for r in kw["runs"]] == ["R97Z.txt"]
 
 
 def test_thesis_calibration_verdicts():
