@@ -197,6 +197,12 @@ class StageContext:
         """The result of the latest earlier stage with this id or stage name, or None."""
         return self._upstream.get(name)
 
+    def all_failed(self, what: str, failures: list[dict[str, Any]]) -> InputError:
+        """The one-line error of a stage none of whose items succeeded: ``stage 'ID': WHAT
+        (item: reason; ...)``, naming the pipeline file. Raise what it returns."""
+        why = "; ".join(f"{f['item']}: {f['reason']}" if f.get("item") else str(f["reason"]) for f in failures)
+        return InputError(self.pipeline.path, f"stage '{self.stage_id}': {what} ({why})")
+
     def need(self, name: str) -> StageResult:
         """Like :meth:`upstream` but the stage must be there (the spec checked it)."""
         res = self._upstream.get(name)

@@ -77,10 +77,7 @@ def _fit_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         sites[str(site)] = {"toml": ctx.rel(written[0]), "json": ctx.rel(written[1]), "kb_n_per_m": res.kb_n_per_m,
                             "thesis_kb_n_per_m": res.thesis_kb_n_per_m, "model_runs": res.model_runs}
     if not sites:
-        from trackaccel.errors import InputError
-
-        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no site could be fitted "
-                         f"({'; '.join(f['item'] + ': ' + f['reason'] for f in failures)})")
+        raise ctx.all_failed("no site could be fitted", failures)
     return StageOutput(files=files, values={"sites": sites}, failures=failures)
 
 
@@ -119,7 +116,7 @@ def _settlement_inputs(params: dict[str, Any], ctx: StageContext) -> list[Path]:
 
 
 def _settlement_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
-    from trackaccel.errors import InputError, TrackaccelError
+    from trackaccel.errors import TrackaccelError
     from trackaccel.settlement import settlement_and_write
 
     fit = ctx.upstream("fit")
@@ -150,8 +147,7 @@ def _settlement_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         sites[str(site)] = {"json": ctx.rel(written[0]), "csv": ctx.rel(written[1]), "model_runs": d.get("model_runs"),
                             "max_settlement_mm": max(d.get("settlement_mm_per_sleeper") or [0.0])}
     if not sites:
-        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no site study could be run "
-                         f"({'; '.join(f['item'] + ': ' + f['reason'] for f in failures)})")
+        raise ctx.all_failed("no site study could be run", failures)
     return StageOutput(files=files, values={"sites": sites}, failures=failures)
 
 

@@ -64,10 +64,8 @@ def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         if summary.is_file():
             files.append(summary)
     if not reports:
-        from trackaccel.errors import InputError
 
-        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no site report could be built "
-                         f"({'; '.join(f['item'] + ': ' + f['reason'] for f in failures)})")
+        raise ctx.all_failed("no site report could be built", failures)
     files.append(reports[-1].index)
     return StageOutput(
         files=files,

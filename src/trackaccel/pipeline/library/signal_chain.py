@@ -74,8 +74,7 @@ def _ingest_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         written.append(Path(out["parquet"]))
         records.append({**out, "parquet": ctx.rel(out["parquet"])})
     if not records:
-        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no record could be read "
-                         f"({'; '.join(f['reason'] for f in failures)})")
+        raise ctx.all_failed("no record could be read", failures)
     return StageOutput(files=written, values={"records": records}, failures=failures)
 
 
@@ -298,8 +297,7 @@ def _process_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         rows.append({**out["row"], "calibration_source": factor_src})
         files.extend(Path(f) for f in out["files"])
     if not rows:
-        raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': every record failed "
-                         f"({'; '.join(f['reason'] for f in failures)})")
+        raise ctx.all_failed("every record failed", failures)
     df = pl.DataFrame(rows, infer_schema_length=None)
     inputs = [ctx.path(r["parquet"]) for r in todo]
     table = write_table(df, ctx.output(params["output"]), _stage_meta(ctx, "process", params, inputs))
