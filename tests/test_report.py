@@ -330,3 +330,31 @@ def test_report_from_a_batch_folder(tmp_path):
     html = rep.html.read_text(encoding="utf-8")
     assert "batch (tone record)" in html and "R97.parquet" in html
     assert rep.figures >= 1 + 2  # the tone and both windows
+
+
+def test_report_from_a_default_model_fit_batch_has_traces_and_measured_stats(tmp_path):
+    """The batch's default (whole-run model-fit) is traced in the report: each traced window's
+    curve is the one whose peak the batch's table reports, and the site statistics stay those of
+    the thesis's measured table (many runs, a regression), not the batch's few synthetic rows."""
+    import numpy as np
+
+    from trackaccel import batch as B
+
+    rec_dir = tmp_path / "recordings"
+    rec_dir.mkdir()
+    for name in ("R81.txt", "R81.truth.parquet", "R67_tone.txt"):
+        shutil.copy(REPO / "raw" / "recordings" / name, rec_dir)
+    out = tmp_path / "results"
+    res = B.run_batch(rec_dir, out=out, executor="serial", windows=("B", "D"))
+    assert res.processed == 1 and not res.failed
+    assert res.method == "model-fit"
+    kw = gather_site_inputs(1, catalog=CATALOG, records=None, batch=out)
+    traced = [r for r in kw["runs"] if r.displacement_mm is not None]
+    assert {r.window for r in traced} == {"B", "D"}
+    for r in traced:
+        # the trace's excursion in the window is the batch's peak (same fit, same window)
+        assert float(np.max(np.abs(r.displacement_mm))) == pytest.approx(r.peak_displacement_mm, rel=0.02)
+    st = kw["stats"]
+    assert st is not None
+    n_measured = sum(int(n) for n in st.rows["n"].to_list())
+    assert n_measured > len(kw["runs"])  # the measured table's runs, not the batch's rows

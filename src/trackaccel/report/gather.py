@@ -227,6 +227,7 @@ def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int, *, max_tr
     df = read_results(batch).filter(pl.col("site") == site)
     out: list[RunResult] = []
     traced: set[tuple[int, str]] = set()
+    whole_runs: dict[str, Any] = {}  # one whole-run fit per recording, shared by its windows
     for r in df.iter_rows(named=True):
         info = catalog.run(int(r["run"]))
         params = {}
@@ -238,7 +239,7 @@ def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int, *, max_tr
         key = (int(r["run"]), str(r["window"]))
         if key not in traced and len(traced) < max_traces and r.get("input_file") and Path(r["input_file"]).is_file():
             traced.add(key)
-            t, d = _batch_trace(r, params)
+            t, d = _batch_trace(r, params, catalog, whole_runs)
         lo, hi = r.get("peak_low_mm"), r.get("peak_high_mm")
         out.append(RunResult(
             run=int(r["run"]), window=str(r["window"]), vehicles=str(r.get("vehicle") or r.get("vehicles") or ""),
@@ -255,18 +256,37 @@ def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int, *, max_tr
     return out
 
 
-def _batch_trace(r: dict[str, Any], params: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _batch_trace(r: dict[str, Any], params: dict[str, Any], catalog: Any = None,
+                 whole_runs: dict[str, Any] | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The displacement trace of one batch row's window [s, mm], recomputed from its recording
+    with the batch's own method, preset, parameters and factor. A whole-run method (model-fit) is
+    fitted once per recording with the run's bogies from the catalog, as the batch did
+    (:func:`trackaccel.batch.whole_run_context`), and each window is read off that fit."""
+    from trackaccel.batch import WHOLE_RUN_METHODS, run_bogies, whole_run_context
     from trackaccel.io import read
     from trackaccel.signal.integrate import displacement
 
+    whole_runs = {} if whole_runs is None else whole_runs
     try:
-        rec = read(r["input_file"])
-        win = (int(r["start_sample"]), int(min(int(r["end_sample"]), rec.n)))
         kw = {k: v for k, v in params.items() if k not in ("method", "preset", "window", "polarity", "nfft")}
-        res = displacement(rec, r.get("method"), preset=r.get("preset"), factor=r.get("calibration_factor"),
-                           window=win, **kw)
+        src = str(r["input_file"])
+        if r.get("method") in WHOLE_RUN_METHODS and catalog is not None:
+            if src not in whole_runs:
+                rec = read(src)
+                info = catalog.run(int(r["run"]))
+                ctx = whole_run_context(run_bogies(catalog, int(r["run"])), rec.n, rec.fs,
+                                        float(info["speed_kmh"]), int(info["site"]))
+                whole_runs[src] = displacement(rec, r.get("method"), preset=r.get("preset"),
+                                               factor=r.get("calibration_factor"), window=(0, rec.n), **kw, **ctx)
+            res = whole_runs[src]
+            win = (int(r["start_sample"]), int(min(int(r["end_sample"]), res.record.n)))
+        else:
+            rec = read(src)
+            win = (int(r["start_sample"]), int(min(int(r["end_sample"]), rec.n)))
+            res = displacement(rec, r.get("method"), preset=r.get("preset"), factor=r.get("calibration_factor"),
+                               window=win, **kw)
     except (TrackaccelError, TypeError, ValueError, KeyError) as err:
-        log.info("report: no trace for R%s%s: %s", r.get("run"), r.get("window"), err)
+        log.warning("report: no trace for R%s%s: %s", r.get("run"), r.get("window"), err)
         return None, None
     d = np.asarray(res.record.samples)[win[0]:win[1]] * 1000.0
     t = res.record.time[win[0]:win[1]]
@@ -370,8 +390,9 @@ def gather_site_inputs(
     with_stats : bool
         Compute the site statistics from the measured table (and ``results_table``).
     batch : path, optional
-        A ``trackaccel batch`` output folder: its results table gives the processed runs (and the
-        site statistics, unless ``results_table`` is given) and its ``_calibrations/`` the day
+        A ``trackaccel batch`` output folder: its results table gives the processed runs (the
+        site statistics stay the measured table's unless ``results_table`` is given) and its
+        ``_calibrations/`` the day
         factors; the run records in ``records`` are then not processed again (tones still are, for
         days the batch did not calibrate).
 
@@ -405,8 +426,8 @@ def gather_site_inputs(
         from_batch = batch_calibrations(batch, cat, site)
         done = {c.test for c in from_batch}
         tones = from_batch + [c for c in tones if c.test not in done]
-        if results_table is None:
-            results_table = batch
+        # the site statistics stay those of the thesis's measured table (what the fit uses and
+        # what Table 4.3 is compared with) unless a results table is named explicitly
     covered = {c.test for c in tones}
     calibrations = tones + [c for c in thesis_calibrations(site, cat) if c.test not in covered]
     runs: list[RunResult] = batch_runs(batch, cat, site) if batch is not None else []
