@@ -1,6 +1,6 @@
 """Benchmark of the bundled model (issue 3): AQMH 4228 at 110 km/h over 18 bays with a weld dip.
 
-Runs the default (compiled Newmark) scheme and the reference (scipy RK45) in the same process and
+Runs the default (compiled Zhai explicit) scheme and the reference (scipy RK45) in the same process and
 prints wall time, steps, right-hand-side evaluations, the speed ratio and the differences of the
 peak contact force and peak sleeper displacement.
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -157,8 +158,12 @@ window.addEventListener('load', function () {
 
 
 @pytest.mark.browser
-@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (`make test` installs it: apt-get install chromium)")
 def test_page_loads_in_headless_chromium(site2, tmp_path):
+    if CHROMIUM is None:
+        # in CI the browser check must run: `make test` installs Chromium, so its absence is a failure
+        if os.environ.get("CI"):
+            pytest.fail("headless Chromium not installed in CI (`make test` installs it: apt-get install chromium)")
+        pytest.skip("headless Chromium not installed (`make test` installs it: apt-get install chromium)")
     from PIL import Image as PILImage
 
     rep, _, _ = site2
