@@ -363,3 +363,28 @@ def test_report_from_a_default_model_fit_batch_has_traces_and_measured_stats(tmp
     assert st is not None
     n_measured = sum(int(n) for n in st.rows["n"].to_list())
     assert n_measured > len(kw["runs"])  # the measured table's runs, not the batch's rows
+
+
+def test_settlement_section_embeds_the_settlement_commands_figures(tmp_path):
+    """The figures `trackaccel settlement` writes beside its JSON (Figs 6.6-6.13) appear in the
+    site's report; a file that is not a PNG is not embedded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trackaccel.report.sections import settlement_section
+
+    src = tmp_path / "site1-settlement.json"
+    st = {"site": 1, "energy_j_per_sleeper": [1.0, 2.0], "settlement_mm_per_sleeper": [0.1, 0.2],
+          "energy_perfect_j_per_sleeper": [0.5, 0.5], "rate_mm_per_mj": 23.8, "cells": []}
+    src.write_text(json.dumps(st), encoding="utf-8")
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    fig.savefig(tmp_path / "site1-energy-per-bogie.png")
+    plt.close(fig)
+    (tmp_path / "site1-cumulative-energy.png").write_bytes(b"not a png")
+    without = settlement_section(st, "")
+    with_files = settlement_section(st, str(src))
+    assert len(with_files.images) == len(without.images) + 1
+    assert "Fig. 6.6" in with_files.images[-1].caption

@@ -11,7 +11,9 @@ from __future__ import annotations
 import base64
 import io
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from matplotlib.figure import Figure
@@ -56,6 +58,18 @@ def figure_image(fig: Figure, caption: str, *, dpi: int = 100) -> Image:
     height = int.from_bytes(png[20:24], "big") if png[:8] == b"\x89PNG\r\n\x1a\n" else int(h * dpi)
     fig.clear()
     return Image(png=png, caption=caption, width_px=width, height_px=height)
+
+
+def png_image(path: str | os.PathLike[str], caption: str) -> Image | None:
+    """An :class:`Image` from a PNG file another stage wrote, or None if it is not a PNG."""
+    try:
+        png = Path(path).read_bytes()
+    except OSError:
+        return None
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or len(png) < 24:
+        return None
+    return Image(png=png, caption=caption, width_px=int.from_bytes(png[16:20], "big"),
+                 height_px=int.from_bytes(png[20:24], "big"))
 
 
 @dataclass(frozen=True)

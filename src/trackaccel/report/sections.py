@@ -432,6 +432,35 @@ def fit_section(fit: dict[str, Any], source: str = "") -> Section:
     return Section("fit", "Fitted ballast stiffness", paras, tuple(tables), images)
 
 
+#: The figures `trackaccel settlement` writes beside its JSON (plots.settlement.save_figures), with
+#: the thesis figures they redraw.
+SETTLEMENT_FIGURES = {
+    "energy-per-bogie": "Ballast energy per sleeper end per bogie, over the defect and perfect rail [J] (thesis Fig. 6.6)",
+    "cumulative-energy": "Cumulative ballast energy per sleeper over the traffic period [MJ] (thesis Figs 6.7-6.9)",
+    "settlement-vs-energy": "Settlement against ballast energy, with the rate or survey regression (thesis Fig. 6.10)",
+    "energy-by-cell": "Peak ballast energy per bogie for each speed x axle load x direction cell [J] (thesis Figs 6.11-6.13)",
+    "settlement-profile": "Predicted (differential) settlement per sleeper [mm]",
+}
+
+
+def _settlement_stage_figures(source: str) -> tuple[Any, ...]:
+    """The settlement command's own figures, when they lie beside its JSON ``source``."""
+    from pathlib import Path
+
+    from trackaccel.report.document import png_image
+
+    if not source or not Path(source).is_file():
+        return ()
+    out = []
+    for png in sorted(Path(source).parent.glob("*.png")):
+        for key, caption in SETTLEMENT_FIGURES.items():
+            if png.stem.endswith(key):
+                img = png_image(png, f"{caption}; source {png.name}")
+                if img is not None:
+                    out.append(img)
+    return tuple(out)
+
+
 def settlement_section(st: dict[str, Any], source: str = "") -> Section:
     """Ballast energy and settlement under the traffic mix (thesis chapter 6)."""
     from trackaccel.report.figures import settlement_figure
@@ -470,6 +499,7 @@ def settlement_section(st: dict[str, Any], source: str = "") -> Section:
         ))
     images = (figure_image(settlement_figure(st), "Ballast energy [MJ] and settlement [mm] per sleeper over the "
                                                   "traffic period (thesis Figures 6.6-6.13)"),) if e else ()
+    images += _settlement_stage_figures(source)
     return Section("settlement", "Energy and settlement", (
         "Energy dissipated in the ballast dampers per sleeper, summed over the traffic spectrum, and the settlement "
         "predicted from it (thesis chapter 6).",), tuple(tables), images)
