@@ -119,3 +119,13 @@ def test_ballast_damping_default_is_the_thesis_derivation():
     assert thesis == pytest.approx(ZETA_B_THESIS, abs=0.005)  # "the average ... is 24 %"
     assert zeta == pytest.approx(ZETA_B_LOGDEC, abs=0.001)
     assert TrackParams().zeta_b == ZETA_B_THESIS
+
+
+def test_empty_parameter_file_is_refused(tmp_path):
+    from trackaccel.errors import InputError
+    from trackaccel.model.params import load_params
+
+    p = tmp_path / "empty.toml"
+    p.write_text("", encoding="utf-8")
+    with pytest.raises(InputError, match="empty"):
+        load_params(p)

@@ -76,7 +76,6 @@ def ingest(paths: tuple[str, ...], out_dir: str, fs: float | None, overwrite: bo
 
     def text() -> str:
         lines = [f"wrote {w['output']}  ({w['format']}, {w['n_samples']} samples at {w['fs_hz']:g} Hz, {w['units']})" for w in res["written"]]
-        lines += [f"FAILED {f['error']}" for f in res["failed"]]
         lines.append(f"{len(res['written'])} written, {len(res['failed'])} failed")
         return "\n".join(lines)
 

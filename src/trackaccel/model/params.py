@@ -619,6 +619,9 @@ def load_params(path: str | os.PathLike[str], *, base: ModelParams | None = None
         raise InputError(p, f"not valid TOML: {err}") from None
     except UnicodeDecodeError:
         raise InputError(p, "not a UTF-8 text file") from None
+    if not data:
+        # an empty file would silently mean "all defaults": almost certainly not what was meant
+        raise InputError(p, "parameter file is empty (no [track], [vehicle], [contact], [run] or [defect] table)")
     return from_dict(data, base=base, source=str(p))
 
 
