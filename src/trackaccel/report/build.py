@@ -25,6 +25,7 @@ import polars as pl
 
 from trackaccel.errors import ParameterError
 from trackaccel.fsutil import atomic_write_bytes, atomic_write_text
+from trackaccel.provenance import current_project_root
 from trackaccel.report.document import Document, Section, display_path
 from trackaccel.report.inputs import DampingEstimate, RunResult, SiteStats, ToneCalibration, as_dict
 
@@ -78,6 +79,21 @@ class SiteReport:
             "figures": self.figures,
             "provenance": self.provenance,
         }
+
+
+def _input_file(src: Any) -> str:
+    """``src`` (a file as a report section shows it) as a file to record in the provenance, or ""
+    when it is not one. A shown path is relative to the project root while a pipeline stage runs
+    (``display_path``), so it is looked up there as well as from the working folder."""
+    if not src:
+        return ""
+    p = Path(str(src))
+    if p.is_file():
+        return str(p)
+    root = current_project_root()
+    if root is not None and not p.is_absolute() and (root / p).is_file():
+        return str(root / p)
+    return ""
 
 
 def _footer(version: str) -> str:
@@ -191,18 +207,18 @@ def build_site_report(
     parts = [dataclasses.replace(p, notes=(f"Missing output: {missing[p.key]}", *p.notes)) if p.key in missing else p
              for p in parts]
 
-    inputs: list[str] = [display_path(catalog.file(t)) for t in CATALOG_TABLES]
+    inputs: list[str] = [str(catalog.file(t)) for t in CATALOG_TABLES]
     for group in (calibrations, runs, damping):
         for item in group:
             for src in (getattr(item, "source", ""), getattr(item, "figure", "")):
-                if src and Path(src).is_file() and src not in inputs:
-                    inputs.append(src)
+                if (f := _input_file(src)) and f not in inputs:
+                    inputs.append(f)
     for extra in (stats.source if stats is not None else "", fit_source, settlement_source, *map(str, extra_inputs)):
-        if extra and Path(extra).is_file() and extra not in inputs:
-            inputs.append(extra)
+        if (f := _input_file(extra)) and f not in inputs:
+            inputs.append(f)
     if stage_files is not None and getattr(stage_files, "origin", ""):
         params = {"stage outputs from": stage_files.origin, **(params or {})}
-    prov = provenance(inputs, {"site": site, "out_dir": str(out), **(params or {})},
+    prov = provenance(inputs, {"site": site, "out_dir": display_path(out), **(params or {})},
                       [{"name": "report", "params": {"site": site, "sections": [p.key for p in parts]}}])
     parts.append(sec.provenance_section(prov))
 

@@ -18,6 +18,8 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from trackaccel.provenance import current_project_root, recorded
+
 
 @dataclass(frozen=True)
 class Image:
@@ -156,10 +158,13 @@ class Document:
 
 
 def display_path(path: Any) -> str:
-    """A path relative to the working directory when it lies below it, else as given."""
-    import os
-
+    """A path as a report shows it: relative to the project root while a pipeline stage runs
+    (:func:`trackaccel.provenance.project_root`, set by the runner), so two copies of a project
+    give the same report whatever the working folder; otherwise relative to the working
+    directory when it lies below it; else as given."""
     p = os.fspath(path)
+    if p and current_project_root() is not None:
+        return recorded(p)
     try:
         rel = os.path.relpath(p)
     except ValueError:

@@ -478,7 +478,7 @@ def fit_section(fit: dict[str, Any], source: str = "") -> Section:
          "wall time [s]"),
         ((fit.get("site"), _mn(fit.get("kb_n_per_m")), None if not ci else f"{ci[0] / 1e6:.1f}-{ci[1] / 1e6:.1f}",
           _mn(fit.get("thesis_kb_n_per_m")), fit.get("model_runs"), fit.get("combine_rule"), fit.get("wall_time_s")),),
-        caption="Ballast stiffness fitted to the site statistics", source=source,
+        caption="Ballast stiffness fitted to the site statistics", source=display_path(source) if source else "",
     )
     vrows = []
     for v in fit.get("vehicles", []):
@@ -490,7 +490,7 @@ def fit_section(fit: dict[str, Any], source: str = "") -> Section:
     tables = [summary]
     if vrows:
         tables.append(Table(("vehicle", "target [mm]", "target 95 % CI [mm]", "kb [MN/m]", "kb 95 % CI [MN/m]",
-                             "model at fit [mm]", "model runs"), tuple(vrows), caption="Per vehicle", source=source))
+                             "model at fit [mm]", "model runs"), tuple(vrows), caption="Per vehicle", source=display_path(source) if source else ""))
     params = fit.get("parameters") or {}
     paras = ("The ballast stiffness for which the model's peak sleeper displacement at the site's defect matches "
              "the site statistics at the reference speed (thesis 4.11.4).",)
@@ -550,11 +550,11 @@ def settlement_section(st: dict[str, Any], source: str = "") -> Section:
          "wall time [s]"),
         ((st.get("defect"), st.get("rate_mm_per_mj"), max(e) if e else None, max(s) if s else None,
           max(ds) if ds else None, st.get("model_runs"), st.get("wall_time_s")),),
-        caption="Settlement study summary", source=source,
+        caption="Settlement study summary", source=display_path(source) if source else "",
     )
     per = Table(("sleeper [offset from defect]", "energy over the period [J]", "energy, perfect rail [J]",
                  "settlement [mm]", "differential settlement [mm]", "all bogies passed fully"), rows,
-                caption="Per sleeper", source=source)
+                caption="Per sleeper", source=display_path(source) if source else "")
     cells = st.get("cells") or []
     tables = [summary, per]
     if cells:
@@ -564,7 +564,7 @@ def settlement_section(st: dict[str, Any], source: str = "") -> Section:
             tuple((c.get("direction"), c.get("speed_kmh"), c.get("axle_load_t"), c.get("bogies"), c.get("preset"),
                    c.get("peak_energy_j_per_bogie"), c.get("peak_sleeper_displacement_mm"), c.get("peak_contact_force_kn"))
                   for c in cells),
-            caption="Traffic cells (Table 6.1)", source=source,
+            caption="Traffic cells (Table 6.1)", source=display_path(source) if source else "",
         ))
     images = (figure_image(settlement_figure(st), "Ballast energy [MJ] and settlement [mm] per sleeper over the "
                                                   "traffic period (thesis Figures 6.6-6.13)"),) if e else ()

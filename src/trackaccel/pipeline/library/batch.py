@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,7 @@ def _batch_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         accelerometer_factor=params["accelerometer_factor"], windows=params["windows"], force=ctx.force,
         code_key=fingerprint(code_files(_batch_run)), base=ctx.root,
     )
-    _tone_figures(out)
+    _tone_figures(out, ctx.path)
     files = sorted(p for p in out.rglob("*") if p.is_file() and not p.name.startswith("."))
     return StageOutput(
         files=files,
@@ -64,9 +65,13 @@ def _batch_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     )
 
 
-def _tone_figures(out: Path) -> None:
+def _tone_figures(out: Path, resolve: Callable[[str], Path]) -> None:
     """Beside each day calibration ``_calibrations/test=N.json``, the tone with its fitted peaks
-    (``test=N.png``, as the calibrate stage draws it): the figure the reports show."""
+    (``test=N.png``, as the calibrate stage draws it): the figure the reports show.
+
+    The calibration records its tone relative to the project root (``resolve`` maps it back, so
+    the figure is drawn whatever the working folder); the receipts beside it are not calibrations.
+    """
     import json
 
     import matplotlib.pyplot as plt
@@ -78,9 +83,11 @@ def _tone_figures(out: Path) -> None:
     from trackaccel.signal.calibrate import CalibrationResult
 
     for cj in sorted((out / CALIBRATION_DIR).glob("test=*.json")):
+        if cj.name.endswith(".receipt.json"):
+            continue
         try:
             d = json.loads(cj.read_text(encoding="utf-8"))
-            fig = calibration_figure(read(d["source"]), CalibrationResult.from_dict(d["result"]))
+            fig = calibration_figure(read(resolve(d["source"])), CalibrationResult.from_dict(d["result"]))
         except (OSError, ValueError, KeyError, TypeError, TrackaccelError) as err:
             log.warning("%s: no tone figure: %s", cj, err)
             continue
