@@ -30,6 +30,7 @@ CHECKED = (
     "trackaccel.fsutil",
     "trackaccel.provenance",
     "trackaccel.jsonable",
+    "trackaccel.schema",
     "trackaccel.io",
     "trackaccel.signal",
     "trackaccel.model",  # the package's __init__ only; its modules one by one below
@@ -41,10 +42,13 @@ CHECKED = (
     "trackaccel.model.explicit",
     "trackaccel.model.modal",
     "trackaccel.model.params",
+    "trackaccel.model.sections",
     "trackaccel.model.result",
     "trackaccel.model.weld_profiles",
     "trackaccel.settlement",
     "trackaccel.catalog",
+    "trackaccel.pipeline.params",
+    "trackaccel.pipeline.spec",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
 PACKAGES = {"trackaccel.io", "trackaccel.signal"}

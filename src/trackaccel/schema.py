@@ -17,8 +17,8 @@ key, the problem, a short ``reason`` word and the offending value, so that a fil
 the file and a pipeline can phrase the problem in its own terms. Relations between keys (an end
 after a start, fractions that sum to one) are checked by the objects that own them.
 
-Floats must be finite unless the type carries :data:`ALLOW_INF` (``Annotated[float, ALLOW_INF]``);
-NaN is never accepted. NumPy scalars are read as the Python numbers they hold.
+Floats must be finite unless the type carries :data:`ALLOW_INF` (``Annotated[float, ALLOW_INF]``,
+then ``inf`` and ``-inf`` pass); NaN is never accepted. NumPy scalars are read as the Python numbers they hold.
 
 msgspec imports in about 50 ms on the busy 2-core machine (most of it ``typing_extensions``; see
 docs/architecture.md); the types and the converted schemas of the dataclasses are built on first
@@ -161,13 +161,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _nonfinite(value: Any, path: str = "") -> tuple[str, float] | None:
+def _nonfinite(value: Any, path: str = "", *, allow_inf: bool = False) -> tuple[str, float] | None:
     """``(path, value)`` of the first NaN or infinite float (in lists and tuples too), or None."""
-    if isinstance(value, float) and not math.isfinite(value):
+    if isinstance(value, float) and (math.isnan(value) or (math.isinf(value) and not allow_inf)):
         return path, value
     if isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
-            found = _nonfinite(v, f"{path}[{i}]")
+            found = _nonfinite(v, f"{path}[{i}]", allow_inf=allow_inf)
             if found:
                 return found
     return None
@@ -249,7 +249,7 @@ def check_value(tp: Any, value: Any, *, key: str = "") -> Any:
     else is coerced (strict msgspec).
     """
     value = _plain(value)
-    if not _allows_inf(tp) and (bad := _nonfinite(value)):
+    if bad := _nonfinite(value, allow_inf=_allows_inf(tp)):
         path, v = bad
         raise FieldError(key + path, f"must be finite, got {v!r}", reason="finite", value=v)
     try:
@@ -322,16 +322,18 @@ def check_fields(obj: Any, owner: str) -> None:
     FieldError
         The first field that fails, named ``owner.field``.
     """
-    struct, inf_ok = _struct(type(obj))
-    data = {k: _plain(getattr(obj, k)) for k in field_types(type(obj))}
+    cls: type = type(obj)
+    types = field_types(cls)
+    struct, inf_ok = _struct(cls)
+    data = {k: _plain(getattr(obj, k)) for k in types}
     for k, v in data.items():
-        if k not in inf_ok and (bad := _nonfinite(v)):
+        if bad := _nonfinite(v, allow_inf=k in inf_ok):
             path, x = bad
             raise FieldError(f"{owner}.{k}{path}", f"must be finite, got {x!r}", reason="finite", value=x)
     try:
         checked = msgspec.convert(data, struct, strict=True)
     except msgspec.ValidationError as err:
-        raise _error(err, field_types(type(obj)), data, owner) from None
+        raise _error(err, types, data, owner) from None
     for k in data:
         object.__setattr__(obj, k, getattr(checked, k))
 

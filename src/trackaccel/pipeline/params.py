@@ -2,14 +2,22 @@
 
 A stage declares its parameters as :class:`Param` objects; :func:`check_value` checks a value read
 from a pipeline TOML file against one, so a wrong type is reported with the stage and key before
-anything runs.
+anything runs. The check is the one every configuration goes through (:mod:`trackaccel.schema`):
+each kind, with its choices or bounds, is a msgspec type (:func:`declared_type`), converted strictly
+(no string read as a number, NaN and infinities refused); this module only words the problem in
+the pipeline file's terms (``'mean' is not one of 'sum'``, ``-1 is below the minimum 0``).
 """
 
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from msgspec import Meta
+
+from trackaccel.schema import FieldError, NonBlankText, Text
+from trackaccel.schema import check_value as check_value_as
 
 #: Parameter kinds and what a TOML value of that kind looks like.
 KINDS = {
@@ -75,16 +83,38 @@ class Param:
         return f"{self.kind}, {d}{extra}: {self.help}"
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+@functools.cache
+def _declared_type(kind: str, choices: tuple[Any, ...] | None, lo: float | None, hi: float | None) -> Any:
+    """The msgspec type of a parameter kind, with its choices (a ``Literal``) or bounds (``Meta``)."""
+    bounds = Meta(ge=lo, le=hi) if lo is not None or hi is not None else None
+
+    def number(t: type) -> Any:
+        return Annotated[t, bounds] if bounds is not None else t
+
+    def word(t: Any) -> Any:
+        return Literal[choices] if choices is not None else t
+
+    return {
+        "int": word(number(int)),
+        "float": number(float),
+        "bool": bool,
+        "str": word(Text),
+        "path": NonBlankText,
+        "glob": NonBlankText | Annotated[list[NonBlankText], Meta(min_length=1)],
+        "list[str]": list[word(Text)],  # type: ignore[misc]
+        "list[float]": list[number(float)],  # type: ignore[misc]
+        "list[int]": list[word(number(int))],  # type: ignore[misc]
+        "table": dict[str, Any],
+    }[kind]
 
 
-def _is_num(v: Any) -> bool:
-    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
+def declared_type(p: Param) -> Any:
+    """The msgspec type that :func:`check_value` checks a value of ``p`` against."""
+    return _declared_type(p.kind, p.choices, p.min, p.max)
 
 
 def check_value(p: Param, value: Any) -> tuple[Any, str | None]:
-    """Check and normalise ``value`` for parameter ``p``.
+    """Check and normalise ``value`` for parameter ``p`` (msgspec, :mod:`trackaccel.schema`).
 
     Returns
     -------
@@ -92,50 +122,27 @@ def check_value(p: Param, value: Any) -> tuple[Any, str | None]:
         The normalised value (ints become floats for ``float``, a single glob becomes a list) and
         None, or the original value and a one-line description of what is wrong.
     """
-    k = p.kind
     if value is None:
         return None, "has no value"
-    ok = True
-    if k == "int":
-        ok = _is_int(value)
-    elif k == "float":
-        ok = _is_num(value)
-        if ok:
-            value = float(value)
-    elif k == "bool":
-        ok = isinstance(value, bool)
-    elif k in ("str", "path"):
-        ok = isinstance(value, str) and (k == "str" or value.strip() != "")
-    elif k == "glob":
-        if isinstance(value, str):
-            value = [value]
-        ok = isinstance(value, list) and bool(value) and all(isinstance(v, str) and v.strip() for v in value)
-    elif k == "list[str]":
-        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
-    elif k == "list[float]":
-        ok = isinstance(value, list) and all(_is_num(v) for v in value)
-        if ok:
-            value = [float(v) for v in value]
-    elif k == "list[int]":
-        ok = isinstance(value, list) and all(_is_int(v) for v in value)
-    elif k == "table":
-        ok = isinstance(value, dict)
-    if not ok:
-        return value, f"must be {KINDS[k]}, got {type(value).__name__} {value!r}"
-    if k in ("path", "glob", "str", "list[str]") and any("\x00" in v for v in (value if isinstance(value, list) else [value])):
-        return value, "contains a NUL character (\\u0000), which no file name can hold"
-    if p.choices is not None:
-        vals = value if isinstance(value, list) else [value]
-        bad = [v for v in vals if v not in p.choices]
-        if bad:
-            return value, f"{bad[0]!r} is not one of {', '.join(map(repr, p.choices))}"
-    if p.min is not None or p.max is not None:
-        vals = value if isinstance(value, list) else [value]
-        for v in vals:
-            if not _is_num(v):
-                continue
-            if p.min is not None and v < p.min:
-                return value, f"{v!r} is below the minimum {p.min:g}"
-            if p.max is not None and v > p.max:
-                return value, f"{v!r} is above the maximum {p.max:g}"
-    return value, None
+    try:
+        out = check_value_as(declared_type(p), value)
+    except FieldError as err:
+        return value, _problem(p, value, err)
+    if p.kind == "glob" and isinstance(out, str):
+        out = [out]
+    return out, None
+
+
+def _problem(p: Param, value: Any, err: FieldError) -> str:
+    """The problem in a pipeline file's words (the kind's description, the bound, the choices)."""
+    bad = err.value
+    if err.reason == "choice" and p.choices is not None:
+        return f"{bad!r} is not one of {', '.join(map(repr, p.choices))}"
+    if err.reason == "range" and isinstance(bad, (int, float)):
+        if p.min is not None and bad < p.min:
+            return f"{bad!r} is below the minimum {p.min:g}"
+        if p.max is not None and bad > p.max:
+            return f"{bad!r} is above the maximum {p.max:g}"
+    if err.reason == "text" and isinstance(bad, str) and "\x00" in bad:
+        return "contains a NUL character (\\u0000), which no file name can hold"
+    return f"must be {KINDS[p.kind]}, got {type(value).__name__} {value!r}"

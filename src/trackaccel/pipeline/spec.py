@@ -18,7 +18,9 @@ The format (see ``docs/pipelines.md``)::
 Every problem in the file (TOML syntax, unknown section or key, unknown stage, unknown or
 mistyped parameter, a stage whose required upstream stage is missing, duplicate ids) is collected
 and reported together in one :class:`SpecError` naming the file, stage and key, and listing what is
-allowed.
+allowed. Types and ranges are checked the one way every configuration is (:mod:`trackaccel.schema`,
+msgspec): the tables' keys against :data:`PIPELINE_TYPES`, a stage's keys against its parameters'
+declared types (:func:`trackaccel.pipeline.params.check_value`).
 
 Confinement (:func:`confinement_problems`): every output key of a stage (``folder``, ``output``,
 ``store``, ...) must name a path strictly inside the output folder, and no output (the output
@@ -35,18 +37,27 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from msgspec import Meta
 
 from trackaccel.errors import InputError
 from trackaccel.executor import SPECS
 from trackaccel.pipeline.params import check_value
 from trackaccel.pipeline.stages import KNOWN_STAGES, Stage, default_registry, output_problem
+from trackaccel.schema import FieldError, Text, check_table
+from trackaccel.schema import check_value as check_value_as
 
 #: Keys of the ``[pipeline]`` table.
 PIPELINE_KEYS = ("name", "description", "root", "output", "executor")
+#: Their declared types (checked by :func:`trackaccel.schema.check_table`): strings without NUL.
+PIPELINE_TYPES: dict[str, Any] = dict.fromkeys(PIPELINE_KEYS, Text)
 #: Keys of a ``[[stages]]`` entry that are not stage parameters.
 STAGE_META_KEYS = ("stage", "id")
-_ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+#: The top level of a pipeline file.
+_TOP_TYPES: dict[str, Any] = {"pipeline": dict[str, Any], "stages": list[dict[str, Any]]}
+#: A stage id: a name of letters, digits, '_' or '-'.
+_ID_TYPE = Annotated[str, Meta(pattern=r"^[A-Za-z][A-Za-z0-9_-]*$")]
 
 
 class SpecError(InputError):
@@ -168,23 +179,22 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
         raise InputError(path, f"not valid TOML: {err}", line=int(m.group(1)) if m else None) from None
 
     problems: list[str] = []
-    top_allowed = ("pipeline", "stages")
-    for key in doc:
-        if key not in top_allowed:
-            problems.append(f"unknown top-level key '{key}' (allowed: {', '.join(top_allowed)})")
-
-    head = doc.get("pipeline", {})
-    if not isinstance(head, dict):
-        problems.append("'pipeline' must be a table ([pipeline])")
-        head = {}
-    for key, val in head.items():
-        if key not in PIPELINE_KEYS:
-            problems.append(f"[pipeline]: unknown key '{key}' (allowed: {', '.join(PIPELINE_KEYS)})")
-        elif not isinstance(val, str):
-            problems.append(f"[pipeline]: key '{key}' must be a string, got {type(val).__name__} {val!r}")
-        elif "\x00" in val:
-            problems.append(f"[pipeline]: key '{key}' contains a NUL character (\\u0000)")
-    strs = {k: v for k, v in head.items() if isinstance(v, str) and "\x00" not in v}
+    top, errs = check_table(_TOP_TYPES, doc)
+    for e in errs:
+        if e.reason == "unknown":
+            problems.append(f"unknown top-level key '{e.key}' (allowed: {', '.join(_TOP_TYPES)})")
+        elif e.key == "pipeline":
+            problems.append("'pipeline' must be a table ([pipeline])")
+        else:
+            problems.append("'stages' must be an array of tables ([[stages]] entries)")
+    strs, errs = check_table(PIPELINE_TYPES, top.get("pipeline", {}))
+    for e in errs:
+        if e.reason == "unknown":
+            problems.append(f"[pipeline]: unknown key '{e.key}' (allowed: {', '.join(PIPELINE_KEYS)})")
+        elif e.reason == "text":
+            problems.append(f"[pipeline]: key '{e.key}' contains a NUL character (\\u0000)")
+        else:
+            problems.append(f"[pipeline]: key '{e.key}' must be a string, got {type(e.value).__name__} {e.value!r}")
     root = (path.parent / strs.get("root", ".")).resolve()
     out_dir = (root / strs.get("output", "reports")).resolve()
     executor = strs.get("executor")
@@ -194,10 +204,7 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
                 f"[pipeline]: executor {executor!r} is not one of {', '.join(SPECS)} or dask://HOST:PORT"
             )
 
-    raw_stages = doc.get("stages", [])
-    if not isinstance(raw_stages, list) or not all(isinstance(s, dict) for s in raw_stages):
-        problems.append("'stages' must be an array of tables ([[stages]] entries)")
-        raw_stages = []
+    raw_stages = top.get("stages", [])
     header_lines = _stage_header_lines(text)
 
     specs: list[StageSpec] = []
@@ -222,7 +229,9 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
             continue
         st = reg[name]
         sid = entry.get("id", name)
-        if not isinstance(sid, str) or not _ID_RE.match(sid):
+        try:
+            check_value_as(_ID_TYPE, sid, key="id")
+        except FieldError:
             problems.append(f"{where}: key 'id' must be a name of letters, digits, '_' or '-', got {sid!r}")
             sid = name
         if sid in seen_ids:
@@ -245,7 +254,7 @@ def parse_pipeline(path: str | os.PathLike[str], registry: Mapping[str, Stage] |
             params[key] = val
             given.append(key)
         for key, p in st.params.items():
-            if p.required and key not in given:
+            if p.required and key not in entry:  # a bad value is reported once, as bad
                 problems.append(f"{where}: missing required key '{key}' ({p.describe()})")
         for dep in st.needs:
             if dep not in seen_stages:
