@@ -151,8 +151,13 @@ def _type_at(tp: Any, steps: list[str | int]) -> Any:
 
 
 # -- values ------------------------------------------------------------------------------------
+_SCALARS = (float, int, str, bool, type(None))
+
+
 def _plain(value: Any) -> Any:
     """NumPy scalars as Python numbers, recursively through lists and tuples."""
+    if type(value) in _SCALARS:
+        return value
     if isinstance(value, (list, tuple)):
         return type(value)(_plain(v) for v in value)
     item = getattr(value, "item", None)
@@ -163,9 +168,10 @@ def _plain(value: Any) -> Any:
 
 def _nonfinite(value: Any, path: str = "", *, allow_inf: bool = False) -> tuple[str, float] | None:
     """``(path, value)`` of the first NaN or infinite float (in lists and tuples too), or None."""
-    if isinstance(value, float) and (math.isnan(value) or (math.isinf(value) and not allow_inf)):
-        return path, value
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, float):
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            return path, value
+    elif isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
             found = _nonfinite(v, f"{path}[{i}]", allow_inf=allow_inf)
             if found:
@@ -335,7 +341,9 @@ def check_fields(obj: Any, owner: str) -> None:
     except msgspec.ValidationError as err:
         raise _error(err, types, data, owner) from None
     for k in data:
-        object.__setattr__(obj, k, getattr(checked, k))
+        new = getattr(checked, k)
+        if new is not getattr(obj, k):  # an int read as a float, a list as a tuple, a NumPy scalar
+            object.__setattr__(obj, k, new)
 
 
 __all__ = ["ALLOW_INF", "FieldError", "NonBlankText", "NonNegative", "Positive", "Text", "check_fields",
