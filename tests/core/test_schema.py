@@ -11,7 +11,15 @@ import pytest
 from msgspec import Meta
 
 from trackaccel.errors import ParameterError
-from trackaccel.schema import ALLOW_INF, FieldError, NonBlankText, Positive, Text, check_table, check_value
+from trackaccel.schema import (
+    ALLOW_INF,
+    FieldError,
+    NonBlankText,
+    Positive,
+    Text,
+    check_table,
+    check_value,
+)
 
 
 @pytest.mark.parametrize(
