@@ -33,6 +33,7 @@ import re
 import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import fields as dataclass_fields
+from types import UnionType
 from typing import Annotated, Any, Literal, Union
 
 import msgspec
@@ -110,7 +111,7 @@ def _arms(tp: Any) -> list[Any]:
     """The arms of a union (``X | None`` -> ``[X, None]``), or ``[tp]``."""
     tp, _ = _strip(tp)
     origin = typing.get_origin(tp)
-    if origin is Union or type(tp).__name__ == "UnionType":
+    if origin is Union or origin is UnionType:
         return list(typing.get_args(tp))
     return [tp]
 
