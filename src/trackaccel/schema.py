@@ -210,6 +210,7 @@ _AT = re.compile(r" - at `\$(.*)`$")
 _RANGE = re.compile(r"^Expected `[^`]*` (>=|>|<=|<) (\S+)$")
 _LENGTH = re.compile(r"^Expected `[^`]*` of length (>= |<= )?(\d+)")
 _TYPE = re.compile(r"^Expected `([^`]*)`, got `([^`]*)`")
+_PATTERN = re.compile(r"^Expected `str` matching regex (.*)$")
 _FIELD = re.compile(r"^Object (contains unknown|missing required) field `([^`]*)`")
 
 
@@ -238,10 +239,12 @@ def _error(err: msgspec.ValidationError, tp: Any, value: Any, key: str) -> Field
         got = len(sub) if isinstance(sub, (list, tuple, str)) else sub
         return FieldError(full, f"needs {how}{count} value{'s' if count != '1' else ''}, got {got}",
                           reason="length", value=sub)
-    if "matching regex" in text:
+    if p := _PATTERN.match(text):
         if isinstance(sub, str) and "\x00" in sub:
             return FieldError(full, "contains a NUL character (\\u0000)", reason="text", value=sub)
-        return FieldError(full, f"must not be blank, got {sub!r}", reason="text", value=sub)
+        if isinstance(sub, str) and not sub.strip():
+            return FieldError(full, f"must not be blank, got {sub!r}", reason="text", value=sub)
+        return FieldError(full, f"must match {p.group(1)}, got {sub!r}", reason="text", value=sub)
     if t := _TYPE.match(text):
         want = " or ".join(_WORDS.get(w, w) for w in t.group(1).split(" | "))
         return FieldError(full, f"must be {want}, got {type(sub).__name__} {sub!r}", reason="type", value=sub)

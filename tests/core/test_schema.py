@@ -37,6 +37,7 @@ from trackaccel.schema import (
         (Annotated[float, ALLOW_INF], float("nan"), "x", "finite", "must be finite, got nan"),
         (Text, "a\x00b", "x", "text", "contains a NUL character (\\u0000)"),
         (NonBlankText, " ", "x", "text", "must not be blank, got ' '"),
+        (Annotated[str, Meta(pattern="^[a-z]+$")], "A1", "x", "text", "must match '^[a-z]+$', got 'A1'"),
         (dict[str, float], [1], "x", "type", "must be a table, got list [1]"),
     ],
 )
