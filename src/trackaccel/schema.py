@@ -18,10 +18,11 @@ the file and a pipeline can phrase the problem in its own terms. Relations betwe
 after a start, fractions that sum to one) are checked by the objects that own them.
 
 Floats must be finite unless the type carries :data:`ALLOW_INF` (``Annotated[float, ALLOW_INF]``,
-then ``inf`` and ``-inf`` pass); NaN is never accepted. NumPy scalars are read as the Python numbers they hold.
+then ``inf`` and ``-inf`` pass); NaN is never accepted. NumPy scalars are read as the Python
+numbers they hold, arrays as lists.
 
-msgspec imports in about 50 ms on the busy 2-core machine (most of it ``typing_extensions``; see
-docs/architecture.md); the types and the converted schemas of the dataclasses are built on first
+msgspec and the ``typing_extensions`` it imports cost about 25 ms of import on the busy 2-core
+machine (docs/architecture.md, with the measurement); the types and the converted schemas of the dataclasses are built on first
 use and cached.
 """
 
@@ -156,14 +157,14 @@ _SCALARS = (float, int, str, bool, type(None))
 
 
 def _plain(value: Any) -> Any:
-    """NumPy scalars as Python numbers, recursively through lists and tuples."""
+    """NumPy scalars as Python numbers and NumPy arrays as lists, recursively through lists and
+    tuples (numpy is not imported here: its objects are told by their module)."""
     if type(value) in _SCALARS:
         return value
     if isinstance(value, (list, tuple)):
         return type(value)(_plain(v) for v in value)
-    item = getattr(value, "item", None)
-    if item is not None and type(value).__module__ == "numpy" and getattr(value, "shape", None) == ():
-        return item()
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        return value.tolist()  # a scalar's Python number, an array's nested lists
     return value
 
 

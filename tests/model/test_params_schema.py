@@ -123,7 +123,8 @@ def test_objects_built_in_python_get_the_same_check(make, key, what):
 
 def test_numpy_scalars_and_lists_are_read_as_plain_values():
     t = TrackParams(kb=np.float64(20e6), n_sleepers=np.int64(30), kb_ends=list(np.full(60, 1e7)),
-                    sleeper_mass_fractions=[0.25, 0.5])
+                    sleeper_mass_fractions=[0.25, 0.5], kp_ends=np.full(60, 2e8))
+    assert t.kp_ends == (2e8,) * 60 and type(t.kp_ends) is tuple
     assert type(t.kb) is float and type(t.n_sleepers) is int and t.n_sleepers == 30
     assert t.kb_ends == (1e7,) * 60 and all(type(v) is float for v in t.kb_ends)
     assert t.sleeper_mass_fractions == (0.25, 0.5)
