@@ -2,7 +2,9 @@
 
 The model layer holds the typed dataclasses and the pure dict <-> object conversion
 (:func:`~trackaccel.model.params.from_dict`, :func:`~trackaccel.model.params.to_dict`); reading
-and writing the file happens here, at the edge. Errors name the file (and the field).
+and writing the file happens here, at the edge. Errors name the file (and the field): the keys
+are checked against the sections' declared types by :mod:`trackaccel.schema` (msgspec), e.g.
+``p.toml: field 'track.kb': must be >= 0, got -5.0``.
 """
 
 from __future__ import annotations
