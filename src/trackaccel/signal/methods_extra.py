@@ -40,17 +40,10 @@ from scipy.integrate import cumulative_trapezoid
 
 from trackaccel.errors import ParameterError
 from trackaccel.signal.filters import highpass_gain_zero_phase
-from trackaccel.signal.window import flat_region
+from trackaccel.signal.window import flat_region, record_section
 from trackaccel.signal.window import prepare_section as _prepare
 
 Window = tuple[int, int] | None
-
-
-def _section(n: int, window: Window) -> tuple[int, int]:
-    start, stop = (0, n) if window is None else (int(window[0]), int(window[1]))
-    if not (0 <= start < stop <= n):
-        raise ParameterError(f"window {start}:{stop} samples lies outside the record (0:{n})")
-    return start, stop
 
 
 def rolloff_inverse_sos(fs: float, corner_hz: float, order: int) -> np.ndarray:
@@ -126,7 +119,7 @@ def quiet_integrate(
     """
     acc = np.asarray(acc, dtype=float)
     n = acc.size
-    start, stop = _section(n, window)
+    start, stop = record_section(n, window)
     q = int(round(quiet_s * fs))
     if q < 2 or 2 * q >= stop - start:
         raise ParameterError(

@@ -146,11 +146,17 @@ def zero_pad(x: np.ndarray, nfft: int) -> tuple[np.ndarray, int]:
 # ------------------------------------------------------------------ a section, ready for the FFT
 
 
-def tapered_section(n: int, window: tuple[int, int] | None, taper: int) -> tuple[int, int]:
-    """The section ``start:stop`` [samples] of a record of ``n`` (default all), checked against the taper."""
+def record_section(n: int, window: tuple[int, int] | None) -> tuple[int, int]:
+    """The section ``start:stop`` [samples] of a record of ``n`` (default all), checked to lie inside it."""
     start, stop = (0, n) if window is None else (int(window[0]), int(window[1]))
     if not (0 <= start < stop <= n):
         raise ParameterError(f"window {start}:{stop} samples lies outside the record (0:{n})")
+    return start, stop
+
+
+def tapered_section(n: int, window: tuple[int, int] | None, taper: int) -> tuple[int, int]:
+    """The section ``start:stop`` [samples] of a record of ``n`` (default all), checked against the taper."""
+    start, stop = record_section(n, window)
     if n < taper or stop - start < taper:
         raise ParameterError(
             f"window {start}:{stop} ({stop - start} samples) is shorter than the taper ({taper} samples)"
