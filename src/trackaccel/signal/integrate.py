@@ -49,7 +49,7 @@ from trackaccel.signal.filters import (
 from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
 from trackaccel.signal.methods_extra import fft_inverse_integrate, quiet_integrate
 from trackaccel.signal.peaks import Excursions, excursions
-from trackaccel.signal.window import flat_region
+from trackaccel.signal.window import flat_region, section_info, section_stages
 from trackaccel.signal.window import prepare_section as _prepare
 
 log = logging.getLogger("trackaccel")
@@ -179,7 +179,7 @@ def fft_double_integrate(
     n = np.asarray(acc).size
     a1, w, a2, padded, lead, nfft, sec = _prepare(acc, fs, window, taper, pad, detrend, keep_stages)
     freq_hp = float(highpass_hz) if (highpass_hz and highpass_domain == "frequency") else 0.0
-    info: dict[str, Any] = {"nfft": nfft, "window": sec, "flat": flat_region(sec, int(taper))}
+    info = section_info(nfft, sec, taper)
     if not keep_stages and nfft >= LEAN_MIN_NFFT:  # a long record: in the padded buffer itself
         del a1, w, a2
 
@@ -194,8 +194,7 @@ def fft_double_integrate(
     del padded
     stages: dict[str, Any] = {}
     if keep_stages:
-        stages = {"detrended": a1, "window": w, "windowed": a2, "freq_hz": np.fft.rfftfreq(nfft, 1.0 / fs),
-                  "acc_spectrum": np.abs(spec) / nfft}
+        stages = section_stages(a1, w, a2, spec, nfft, fs)
     del a1, w, a2  # without stages a2 is a view into padded: the padded input is freed here
     scale_spectrum(spec, nfft, float(fs), int(dc_bins), freq_hp, int(order))
     if keep_stages:
@@ -289,16 +288,10 @@ def time_double_integrate(
     raw = cumulative_trapezoid(v, dx=dt, initial=0.0)
     d = hp(raw)
     disp = d[lead : lead + n].copy()
-    info: dict[str, Any] = {"nfft": nfft, "window": sec, "flat": flat_region(sec, int(taper))}
+    info = section_info(nfft, sec, taper)
     if keep_stages:
-        spec = np.fft.rfft(padded)
-        f = np.fft.rfftfreq(nfft, dt)
         info["stages"] = {
-            "detrended": a1,
-            "window": w,
-            "windowed": a2,
-            "freq_hz": f,
-            "acc_spectrum": np.abs(spec) / nfft,
+            **section_stages(a1, w, a2, np.fft.rfft(padded), nfft, fs),
             "disp_spectrum": np.abs(np.fft.rfft(d)) / nfft,
             "raw_displacement": (raw - raw.mean())[lead : lead + n].copy(),
         }

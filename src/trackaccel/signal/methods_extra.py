@@ -40,8 +40,8 @@ from scipy.integrate import cumulative_trapezoid
 
 from trackaccel.errors import ParameterError
 from trackaccel.signal.filters import highpass_gain_zero_phase
-from trackaccel.signal.window import flat_region, record_section
 from trackaccel.signal.window import prepare_section as _prepare
+from trackaccel.signal.window import record_section, section_info, section_stages
 
 Window = tuple[int, int] | None
 
@@ -204,10 +204,9 @@ def fft_inverse_integrate(
         dspec = dspec * highpass_gain_zero_phase(f, highpass_hz, order)
     raw = np.fft.irfft(dspec, nfft)
     disp = raw[lead:lead + a2.size].copy()
-    info = {"nfft": nfft, "window": sec, "flat": flat_region(sec, int(taper))}
+    info = section_info(nfft, sec, taper)
     if keep_stages:
-        info["stages"] = {"detrended": a1, "window": w, "windowed": a2, "freq_hz": f,
-                          "acc_spectrum": np.abs(np.fft.rfft(padded)) / nfft,
+        info["stages"] = {**section_stages(a1, w, a2, np.fft.rfft(padded), nfft, fs),
                           "disp_spectrum": np.abs(dspec) / nfft, "raw_displacement": disp}
     return disp, info
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -170,6 +171,22 @@ def flat_region(window: tuple[int, int], taper: int) -> tuple[int, int]:
     half = taper // 2
     a, b = start + half, stop - (taper - half)
     return (a, b) if b > a else (start, stop)
+
+
+def section_info(nfft: int | None, section: tuple[int, int], taper: int) -> dict[str, Any]:
+    """The ``info`` a route over a :func:`prepare_section` section starts from: the FFT length
+    ``nfft``, the ``window`` and the ``flat`` region where its peaks are measured."""
+    return {"nfft": nfft, "window": section, "flat": flat_region(section, int(taper))}
+
+
+def section_stages(detrended: np.ndarray | None, window: np.ndarray | None, windowed: np.ndarray,
+                   spectrum: np.ndarray, nfft: int, fs: float) -> dict[str, Any]:
+    """The first stages (for the stage figure) of a route over a :func:`prepare_section`
+    section: its detrended record, window and windowed record, the FFT frequencies ``freq_hz``
+    and ``acc_spectrum``, the magnitude of ``spectrum`` (the padded section's rfft) over ``nfft``.
+    Each route adds its own ``disp_spectrum`` and ``raw_displacement``."""
+    return {"detrended": detrended, "window": window, "windowed": windowed,
+            "freq_hz": np.fft.rfftfreq(nfft, 1.0 / fs), "acc_spectrum": np.abs(spectrum) / nfft}
 
 
 def prepare_section(acc, fs, window, taper, pad, detrend, keep_stages=True):
