@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -229,6 +230,14 @@ def _series_decrement(sign: str, x0: float, xn: float, n: int) -> SeriesDecremen
     )
 
 
+def _mean_decrements(series: Sequence[SeriesDecrement]) -> dict[str, float]:
+    """The result's decrements, the means over its series: logarithmic, the damping ratio of that
+    mean and the thesis's (percent-per-cycle) decrement."""
+    delta = float(np.mean([s.log_decrement for s in series]))
+    return {"log_decrement": delta, "damping_ratio": float(damping_ratio(delta)),
+            "thesis_decrement": float(np.mean([s.thesis_decrement for s in series]))}
+
+
 def _with_constant(result_kw: dict[str, Any], k: float | None, m: float | None) -> dict[str, Any]:
     if (k is None) != (m is None):
         raise ParameterError("give both the stiffness k [N/m] and the mass m [kg], or neither")
@@ -285,11 +294,8 @@ def damping_from_peaks(
         x0, xn = pair
         sign = "upper" if float(x0) > 0 else "lower"
         series.append(_series_decrement(sign, x0, xn, n))
-    delta = float(np.mean([s.log_decrement for s in series]))
     kw: dict[str, Any] = {
-        "log_decrement": delta,
-        "damping_ratio": float(damping_ratio(delta)),
-        "thesis_decrement": float(np.mean([s.thesis_decrement for s in series])),
+        **_mean_decrements(series),
         "frequency_hz": None,
         "n_cycles": n,
         "series": tuple(series),
@@ -482,7 +488,6 @@ def analyse_damping(
             f"{stop_snr:g} x the noise ({noise:.3g}) sooner"
         )
     n_final = used[0].n_cycles
-    delta = float(np.mean([s.log_decrement for s in used]))
     tt = np.sort(np.concatenate([up.times, lo.times]))
     freq_peaks = 1.0 / (2.0 * float(np.mean(np.diff(tt)))) if tt.size >= 2 else None
     # the fit uses every sample and is the better frequency; the peak spacing is the fallback
@@ -491,9 +496,7 @@ def analyse_damping(
     up = PeakSeries("upper", up.times + t0, up.values, up.baseline)
     lo = PeakSeries("lower", lo.times + t0, lo.values, lo.baseline)
     kw: dict[str, Any] = {
-        "log_decrement": delta,
-        "damping_ratio": float(damping_ratio(delta)),
-        "thesis_decrement": float(np.mean([s.thesis_decrement for s in used])),
+        **_mean_decrements(used),
         "frequency_hz": freq,
         "frequency_from_peaks_hz": freq_peaks,
         "n_cycles": n_final,
