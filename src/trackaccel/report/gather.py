@@ -117,6 +117,23 @@ def _beside_png(path: Path) -> str:
 # ----------------------------------------------------------------------------------------------
 # calibration
 # ----------------------------------------------------------------------------------------------
+def _tone_calibration(result: Mapping[str, Any], *, test: int, run: int, date: str, factor: float, quality: Any,
+                      source: str, origin: str, tone: Mapping[str, Any], figure: str) -> ToneCalibration:
+    """A ToneCalibration from a saved calibration result (``CalibrationResult.to_dict``): its peak
+    voltages, reasons and tone frequency, its gain and accelerometer factor from the ``parameters``
+    it recorded (with ``tone``, what the file says of the tone record, added to them)."""
+    params = dict(result.get("parameters") or {})
+    return ToneCalibration(
+        test=test, run=run, date=date, channel=None,
+        factor=factor, positive_peak_v=float(result["positive_peak_v"]),
+        negative_peak_v=float(result["negative_peak_v"]),
+        accelerometer_factor=_float_or_none(params.get("accelerometer_factor")),
+        gain=_float_or_none(params.get("gain")), quality=_quality(quality),
+        reasons=tuple(result.get("reasons") or ()), tone_frequency_hz=_float_or_none(result.get("tone_frequency_hz")),
+        source=source, origin=origin, params={**params, **tone}, figure=figure,
+    )
+
+
 def stage_calibrations(files: tuple[Path, ...], catalog: Any, site: int) -> list[ToneCalibration]:
     """The calibrate-stage JSONs whose tone is a calibration run of ``site``, as ToneCalibrations.
 
@@ -137,16 +154,10 @@ def stage_calibrations(files: tuple[Path, ...], catalog: Any, site: int) -> list
             raise InputError(f, f"run {run} of the tone is not in the catalog's log") from None
         if int(info["site"]) != site:
             continue
-        params = dict(d.get("parameters") or {})
-        out.append(ToneCalibration(
-            test=int(info["test"]), run=run, date=str(info["date"]), channel=None,
-            factor=float(d["calibration_factor"]), positive_peak_v=float(d["positive_peak_v"]),
-            negative_peak_v=float(d["negative_peak_v"]),
-            accelerometer_factor=_float_or_none(params.get("accelerometer_factor")),
-            gain=_float_or_none(params.get("gain")), quality=_quality(d.get("quality")),
-            reasons=tuple(d.get("reasons") or ()), tone_frequency_hz=_float_or_none(d.get("tone_frequency_hz")),
-            source=display_path(f), origin="calibrate stage",
-            params={**params, "tone": d.get("source")}, figure=_beside_png(Path(f)),
+        out.append(_tone_calibration(
+            d, test=int(info["test"]), run=run, date=str(info["date"]), factor=float(d["calibration_factor"]),
+            quality=d.get("quality"), source=display_path(f), origin="calibrate stage",
+            tone={"tone": d.get("source")}, figure=_beside_png(Path(f)),
         ))
     return out
 
@@ -165,16 +176,10 @@ def batch_calibrations(batch: str | os.PathLike[str], catalog: Any, site: int) -
         try:
             r = d["result"]
             day = catalog.test_days.filter(pl.col("test") == t).row(0, named=True)
-            params = dict(r.get("parameters") or {})
-            out.append(ToneCalibration(
-                test=t, run=int(day["calibration_run"]), date=str(day["date"]), channel=None,
-                factor=float(d["factor"]), positive_peak_v=float(r["positive_peak_v"]),
-                negative_peak_v=float(r["negative_peak_v"]),
-                accelerometer_factor=_float_or_none(params.get("accelerometer_factor")),
-                gain=_float_or_none(params.get("gain")), quality=_quality(d.get("quality")),
-                reasons=tuple(r.get("reasons") or ()), tone_frequency_hz=_float_or_none(r.get("tone_frequency_hz")),
-                source=display_path(p), origin="batch (tone record)",
-                params={**params, "tone": display_path(str(d.get("source") or "")), "tone_sha256": d.get("sha256")},
+            out.append(_tone_calibration(
+                r, test=t, run=int(day["calibration_run"]), date=str(day["date"]), factor=float(d["factor"]),
+                quality=d.get("quality"), source=display_path(p), origin="batch (tone record)",
+                tone={"tone": display_path(str(d.get("source") or "")), "tone_sha256": d.get("sha256")},
                 figure=_beside_png(p),
             ))
         except (KeyError, TypeError, ValueError) as exc:
