@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import pyarrow.parquet as pq
 
-from trackaccel.errors import InputError
+from trackaccel.errors import InputError, TrackaccelError
 from trackaccel.fsutil import atomic_path
 from trackaccel.jsonable import to_jsonable
 from trackaccel.pipeline.stages import StageContext
@@ -63,3 +64,39 @@ def _catalog_files(params: dict[str, Any], ctx: StageContext) -> list[Path]:
     if not files:
         raise InputError(ctx.pipeline.path, f"stage '{ctx.stage_id}': no catalog tables (*.csv) in {folder}")
     return files
+
+
+def per_site(
+    ctx: StageContext,
+    sites: Iterable[int],
+    one: Callable[[int], tuple[Sequence[str | Path], dict[str, Any]]],
+    none_done: str,
+) -> tuple[list[Path], dict[str, Any], list[dict[str, Any]]]:
+    """Run ``one(site)`` for each site (ascending, once each): it returns the files it wrote and
+    the site's entry in the stage's values, or raises a :class:`TrackaccelError`, which makes the
+    site a failure (``{"item": "site N", "reason": str(err)}``) and the stage go on with the rest.
+
+    Returns
+    -------
+    files, sites, failures
+        Every file written (in site order), the entries keyed by ``str(site)``, the failures.
+
+    Raises
+    ------
+    InputError
+        No site succeeded: :meth:`StageContext.all_failed` with ``none_done`` and every reason.
+    """
+    files: list[Path] = []
+    done: dict[str, Any] = {}
+    failures: list[dict[str, Any]] = []
+    for site in sorted(set(sites)):
+        try:
+            written, entry = one(site)
+        except TrackaccelError as err:
+            failures.append({"item": f"site {site}", "reason": str(err)})
+            continue
+        files += [Path(p) for p in written]
+        done[str(site)] = entry
+    if not done:
+        raise ctx.all_failed(none_done, failures)
+    return files, done, failures

@@ -10,7 +10,7 @@ from typing import Any
 from trackaccel.errors import ParameterError, TrackaccelError
 from trackaccel.fit import fit_and_write
 from trackaccel.io.params import load_params
-from trackaccel.pipeline.library._common import _catalog_files
+from trackaccel.pipeline.library._common import _catalog_files, per_site
 from trackaccel.pipeline.params import Param
 from trackaccel.pipeline.stages import Stage, StageContext, StageOutput, register
 from trackaccel.plots.settlement import save_figures
@@ -61,25 +61,18 @@ def _fit_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     if params["base"]:
         base = load_params(ctx.path(params["base"]))
     folder = ctx.output(params["folder"])
-    files: list[Path] = []
-    sites: dict[str, Any] = {}
-    failures = []
-    for site in sorted(set(params["sites"])):
-        try:
-            res, written = fit_and_write(
-                site, folder, vehicles=tuple(params["vehicles"]), source=source,
-                reference_speed_kmh=params["reference_speed_kmh"], kb_range=(lo, hi), xtol=params["xtol"],
-                n_grid=params["grid"], base_params=base, executor=ctx.executor.borrowed(),
-                catalog=str(ctx.path(params["catalog"])), stats_model=params.get("stats_model", "pooled"),
-            )
-        except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
-            continue
-        files += [Path(p) for p in written]
-        sites[str(site)] = {"toml": ctx.rel(written[0]), "json": ctx.rel(written[1]), "kb_n_per_m": res.kb_n_per_m,
-                            "thesis_kb_n_per_m": res.thesis_kb_n_per_m, "model_runs": res.model_runs}
-    if not sites:
-        raise ctx.all_failed("no site could be fitted", failures)
+
+    def one(site: int) -> tuple[list[str], dict[str, Any]]:
+        res, written = fit_and_write(
+            site, folder, vehicles=tuple(params["vehicles"]), source=source,
+            reference_speed_kmh=params["reference_speed_kmh"], kb_range=(lo, hi), xtol=params["xtol"],
+            n_grid=params["grid"], base_params=base, executor=ctx.executor.borrowed(),
+            catalog=str(ctx.path(params["catalog"])), stats_model=params.get("stats_model", "pooled"),
+        )
+        return written, {"toml": ctx.rel(written[0]), "json": ctx.rel(written[1]), "kb_n_per_m": res.kb_n_per_m,
+                         "thesis_kb_n_per_m": res.thesis_kb_n_per_m, "model_runs": res.model_runs}
+
+    files, sites, failures = per_site(ctx, params["sites"], one, "no site could be fitted")
     return StageOutput(files=files, values={"sites": sites}, failures=failures)
 
 
@@ -119,36 +112,28 @@ def _settlement_inputs(params: dict[str, Any], ctx: StageContext) -> list[Path]:
 
 def _settlement_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     fit = ctx.upstream("fit")
-    files: list[Path] = []
-    sites: dict[str, Any] = {}
-    failures = []
-    for site in sorted(set(params["sites"])):
+
+    def one(site: int) -> tuple[list[Any], dict[str, Any]]:
         params_file = None
         if fit is not None:
             entry = fit.values.get("sites", {}).get(str(site))
-            if entry is None:
-                failures.append({"item": f"site {site}", "reason": f"the fit stage '{fit.id}' has no fit for site {site}"})
-                continue
+            if entry is None:  # a failure of this site (the reason is the message), not of the stage
+                raise TrackaccelError(f"the fit stage '{fit.id}' has no fit for site {site}")
             params_file = ctx.path(entry["toml"])
-        try:
-            res, written = settlement_and_write(
-                site, ctx.output(params["folder"]) / f"site-{site}", params_file=params_file,
-                traffic_file=ctx.path(params["traffic"]),
-                survey_file=ctx.path(params["survey"]) if params["survey"] else None,
-                rate_mm_per_mj=params["rate_mm_per_mj"], period_days=params["period_days"],
-                executor=ctx.executor.borrowed(),
-            )
-            if params["figures"]:
-                written = [*written, *save_figures(res, ctx.output(params["folder"]) / f"site-{site}")]
-        except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
-            continue
-        files += [Path(p) for p in written]
+        res, written = settlement_and_write(
+            site, ctx.output(params["folder"]) / f"site-{site}", params_file=params_file,
+            traffic_file=ctx.path(params["traffic"]),
+            survey_file=ctx.path(params["survey"]) if params["survey"] else None,
+            rate_mm_per_mj=params["rate_mm_per_mj"], period_days=params["period_days"],
+            executor=ctx.executor.borrowed(),
+        )
+        if params["figures"]:
+            written = [*written, *save_figures(res, ctx.output(params["folder"]) / f"site-{site}")]
         d = res.to_dict()
-        sites[str(site)] = {"json": ctx.rel(written[0]), "csv": ctx.rel(written[1]), "model_runs": d.get("model_runs"),
-                            "max_settlement_mm": max(d.get("settlement_mm_per_sleeper") or [0.0])}
-    if not sites:
-        raise ctx.all_failed("no site study could be run", failures)
+        return written, {"json": ctx.rel(written[0]), "csv": ctx.rel(written[1]), "model_runs": d.get("model_runs"),
+                         "max_settlement_mm": max(d.get("settlement_mm_per_sleeper") or [0.0])}
+
+    files, sites, failures = per_site(ctx, params["sites"], one, "no site study could be run")
     return StageOutput(files=files, values={"sites": sites}, failures=failures)
 
 

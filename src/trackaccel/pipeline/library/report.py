@@ -7,7 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from trackaccel.pipeline.library._common import _catalog_files
+from trackaccel.pipeline.library._common import _catalog_files, per_site
 from trackaccel.pipeline.params import Param
 from trackaccel.pipeline.stages import Stage, StageContext, StageOutput, register
 
@@ -35,7 +35,6 @@ def _report_inputs(params: dict[str, Any], ctx: StageContext) -> list[Path]:
 
 def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     from trackaccel.catalog import load_catalog
-    from trackaccel.errors import TrackaccelError
     from trackaccel.report import build_site_report, gather_site_inputs
     from trackaccel.report.gather import stage_files_from_values
 
@@ -47,31 +46,21 @@ def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     stage_files = stage_files_from_values(values, ctx.path, process_displacement=str(ctx.output(disp)) if disp else None,
                                           origin=f"pipeline {ctx.rel(ctx.pipeline.path)} (stages "
                                                  + ", ".join(f"{ctx.upstream(n).id}" for n in values) + ")")
-    files: list[Path] = []
-    failures, reports = [], []
-    for site in sorted(set(params["sites"])):
-        try:
-            kw = gather_site_inputs(site, catalog=cat, records=rec_dir if rec_dir.is_dir() else None,
-                                    outputs=stage_files, with_stats=params["stats"])
-            rep = build_site_report(site, out_dir=ctx.out_dir, params={"pipeline": ctx.rel(ctx.pipeline.path), **params}, **kw)
-        except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
-            continue
+    reports: list[Any] = []
+
+    def one(site: int) -> tuple[list[Path], dict[str, Any]]:
+        kw = gather_site_inputs(site, catalog=cat, records=rec_dir if rec_dir.is_dir() else None,
+                                outputs=stage_files, with_stats=params["stats"])
+        rep = build_site_report(site, out_dir=ctx.out_dir, params={"pipeline": ctx.rel(ctx.pipeline.path), **params}, **kw)
         reports.append(rep)
-        files += [rep.html, rep.pdf]
         summary = rep.html.parent / "summary.json"
-        if summary.is_file():
-            files.append(summary)
-    if not reports:
-        raise ctx.all_failed("no site report could be built", failures)
+        written = [rep.html, rep.pdf, *([summary] if summary.is_file() else [])]
+        return written, {"html": ctx.rel(rep.html), "pdf": ctx.rel(rep.pdf), "pdf_pages": rep.pdf_pages,
+                         "figures": rep.figures}
+
+    files, sites, failures = per_site(ctx, params["sites"], one, "no site report could be built")
     files.append(reports[-1].index)
-    return StageOutput(
-        files=files,
-        values={"index": ctx.rel(reports[-1].index),
-                "sites": {str(r.site): {"html": ctx.rel(r.html), "pdf": ctx.rel(r.pdf), "pdf_pages": r.pdf_pages,
-                                        "figures": r.figures} for r in reports}},
-        failures=failures,
-    )
+    return StageOutput(files=files, values={"index": ctx.rel(reports[-1].index), "sites": sites}, failures=failures)
 
 
 register(
