@@ -139,6 +139,11 @@ def check_fs(fs: float | None, source: str | os.PathLike[str]) -> float | None:
     return f
 
 
+def is_data_line(line: str) -> bool:
+    """A line of a text table that holds data: neither blank nor a comment (:data:`COMMENT_PREFIXES`)."""
+    return bool(line.strip()) and not line.lstrip().startswith(COMMENT_PREFIXES)
+
+
 def _is_float(tok: str) -> bool:
     try:
         float(tok)

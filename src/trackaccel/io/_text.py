@@ -30,7 +30,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from trackaccel.errors import InputError
-from trackaccel.io._common import COMMENT_PREFIXES, _is_float, split_fields
+from trackaccel.io._common import _is_float, is_data_line, split_fields
 
 #: Bytes per block (whole lines): the transient memory of a parse is a small multiple of this.
 BLOCK_BYTES = 4 << 20
@@ -123,6 +123,13 @@ class TextLines:
             self._lines.extend(decode_line(p) for p in parts)
         return self._lines[i] if i < len(self._lines) else None
 
+    def next_data(self, i: int) -> int:
+        """The index of the first line at or after ``i`` that holds data (:func:`is_data_line`);
+        past the end of the file (``get`` gives None there) when none does."""
+        while (ln := self.get(i)) is not None and not is_data_line(ln):
+            i += 1
+        return i
+
 
 class LineMap:
     """Row index -> 1-based file line, stored as runs of consecutive lines (tiny for a plain file)."""
@@ -200,7 +207,7 @@ def _exact_block(path: Path, blk: bytes, line0: int, ncols: int, final: bool) ->
     lines = [decode_line(b) for b in blk.split(b"\n")]
     if blk.endswith(b"\n"):
         lines.pop()
-    body = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith(COMMENT_PREFIXES)]
+    body = [i for i, ln in enumerate(lines) if is_data_line(ln)]
     rows = []
     for k, i in enumerate(body):
         toks = split_fields(lines[i])

@@ -20,6 +20,7 @@ from trackaccel.errors import InputError
 from trackaccel.io._common import (
     TIME_REL_TOL,
     check_file,
+    is_data_line,
     make_record,
     numeric_row,
     reader_boundary,
@@ -71,7 +72,7 @@ def is_csv(path: str | os.PathLike[str]) -> bool:
     if not head or b"\x00" in head:
         return False
     for ln in head.decode("latin-1").splitlines():
-        if ln.strip() and not ln.lstrip().startswith(("#", "%")):
+        if is_data_line(ln):
             if numeric_row(ln):
                 return False
             names = [_norm(c) for c in _header(ln)]
@@ -119,9 +120,7 @@ def read_csv(
     """
     p = check_file(path)
     lines = TextLines(p)  # the header only; the table is streamed by parse_columns
-    first = 0
-    while (ln := lines.get(first)) is not None and (not ln.strip() or ln.lstrip().startswith(("#", "%"))):
-        first += 1
+    first = lines.next_data(0)
     if lines.get(first) is None:
         raise InputError(p, "no header or data rows")
     head = str(lines.get(first))  # not None: checked above

@@ -126,9 +126,7 @@ def read_ctran(
     if lines.get(first) is None:
         raise InputError(p, "no data rows (only comments)")
     if not numeric_row(str(lines.get(first))):
-        first += 1  # a header line of column names
-        while (ln := lines.get(first)) is not None and (not ln.strip() or ln.lstrip().startswith(COMMENT_PREFIXES)):
-            first += 1
+        first = lines.next_data(first + 1)  # past a header line of column names
         if lines.get(first) is None:
             raise InputError(p, "no data rows after the header line")
     ncols = len(split_fields(str(lines.get(first))))  # not None: checked above
