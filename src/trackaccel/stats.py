@@ -79,7 +79,7 @@ CORK_SOURCE = "cork block (whole train, maximum)"
 # ----------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Regression:
     """Least-squares line ``d = intercept + slope * v`` of displacement on speed.
 
@@ -214,7 +214,9 @@ def speed_regression(
     n = x.size
     nan = math.nan
     if n == 0:
-        return Regression(0, 0, nan, nan, nan, 0, nan, nan, confidence, v0, nan, nan, nan, "no data", False, nan, nan)
+        return Regression(n=0, n_speeds=0, slope=nan, intercept=nan, residual_sd=nan, dof=0, x_mean=nan,
+                          sxx=nan, confidence=confidence, reference_speed_kmh=v0, at_speed=nan, ci_low=nan,
+                          ci_high=nan, method="no data", extrapolated=False, speed_min=nan, speed_max=nan)
     speeds = np.unique(x)
     xm, ym = float(x.mean()), float(y.mean())
     sxx = float(np.sum((x - xm) ** 2))
@@ -226,24 +228,35 @@ def speed_regression(
                 sd = float(y.std(ddof=1))
                 t = sps.t.ppf(0.5 + confidence / 2, n - 1)
                 half = t * sd / math.sqrt(n)
-                return Regression(n, 1, nan, nan, sd, n - 1, xm, sxx, confidence, v0, ym, ym - half, ym + half,
-                                  "mean at the reference speed (one speed)", False, lo, hi)
-            return Regression(n, 1, nan, nan, nan, 0, xm, sxx, confidence, v0, ym, nan, nan,
-                              "mean at the reference speed (one speed)", False, lo, hi)
-        return Regression(n, 1, nan, nan, nan, 0, xm, sxx, confidence, v0, nan, nan, nan,
-                          "one speed only (no estimate)", True, lo, hi)
+                return Regression(
+                    n=n, n_speeds=1, slope=nan, intercept=nan, residual_sd=sd, dof=n - 1, x_mean=xm, sxx=sxx,
+                    confidence=confidence, reference_speed_kmh=v0, at_speed=ym, ci_low=ym - half,
+                    ci_high=ym + half, method="mean at the reference speed (one speed)", extrapolated=False,
+                    speed_min=lo, speed_max=hi)
+            return Regression(
+                n=n, n_speeds=1, slope=nan, intercept=nan, residual_sd=nan, dof=0, x_mean=xm, sxx=sxx,
+                confidence=confidence, reference_speed_kmh=v0, at_speed=ym, ci_low=nan, ci_high=nan,
+                method="mean at the reference speed (one speed)", extrapolated=False, speed_min=lo, speed_max=hi)
+        return Regression(
+            n=n, n_speeds=1, slope=nan, intercept=nan, residual_sd=nan, dof=0, x_mean=xm, sxx=sxx,
+            confidence=confidence, reference_speed_kmh=v0, at_speed=nan, ci_low=nan, ci_high=nan,
+            method="one speed only (no estimate)", extrapolated=True, speed_min=lo, speed_max=hi)
     slope = float(np.sum((x - xm) * (y - ym)) / sxx)
     intercept = ym - slope * xm
     at = intercept + slope * v0
     if n == 2:
-        return Regression(n, 2, slope, intercept, nan, 0, xm, sxx, confidence, v0, at, nan, nan,
-                          "line through two points (no interval)", extrap, lo, hi)
+        return Regression(
+            n=n, n_speeds=2, slope=slope, intercept=intercept, residual_sd=nan, dof=0, x_mean=xm, sxx=sxx,
+            confidence=confidence, reference_speed_kmh=v0, at_speed=at, ci_low=nan, ci_high=nan,
+            method="line through two points (no interval)", extrapolated=extrap, speed_min=lo, speed_max=hi)
     resid = y - (intercept + slope * x)
     s = math.sqrt(float(np.sum(resid**2)) / (n - 2))
     t = sps.t.ppf(0.5 + confidence / 2, n - 2)
     half = t * s * math.sqrt(1.0 / n + (v0 - xm) ** 2 / sxx)
-    return Regression(n, int(speeds.size), slope, intercept, s, n - 2, xm, sxx, confidence, v0, at,
-                      at - half, at + half, "regression", extrap, lo, hi)
+    return Regression(
+        n=n, n_speeds=int(speeds.size), slope=slope, intercept=intercept, residual_sd=s, dof=n - 2, x_mean=xm,
+        sxx=sxx, confidence=confidence, reference_speed_kmh=v0, at_speed=at, ci_low=at - half,
+        ci_high=at + half, method="regression", extrapolated=extrap, speed_min=lo, speed_max=hi)
 
 
 # ----------------------------------------------------------------------------------------------
