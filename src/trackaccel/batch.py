@@ -71,7 +71,7 @@ import pyarrow.parquet as pq
 from trackaccel import __version__
 from trackaccel.bogie_plan import BOGIE_CENTRES_M, vehicle_model
 from trackaccel.catalog import load_catalog, vehicle_class
-from trackaccel.errors import InputError, ParameterError, TrackaccelError
+from trackaccel.errors import Failure, InputError, ParameterError, TrackaccelError
 from trackaccel.estimate.catalog_context import run_bogies, run_record_context, whole_run_context
 from trackaccel.estimate.interval import ERROR_STATS
 from trackaccel.estimate.methods import CONTEXT_KEYS, resolve_params
@@ -794,8 +794,9 @@ class BatchResult:
         Runs computed (and partitions written) by this call.
     skipped : int
         Runs whose partition was up to date (cached).
-    failed : list of dict
-        ``{"file", "error"}`` per file that could not be used.
+    failed : list of Failure
+        One per file that could not be used (``item`` the file, ``reason`` the one-line error);
+        :meth:`to_dict` writes each as ``{"file", "error"}``.
     results : str
         The partitioned results folder.
     csv : str or None
@@ -816,7 +817,7 @@ class BatchResult:
 
     processed: int
     skipped: int
-    failed: list[dict[str, str]]
+    failed: list[Failure]
     results: str
     csv: str | None
     manifest: str
@@ -834,7 +835,9 @@ class BatchResult:
         return not self.failed
 
     def to_dict(self) -> dict[str, Any]:
-        return _jsonable(asdict(self))
+        d = asdict(self)
+        d["failed"] = [f.as_file_error() for f in self.failed]
+        return _jsonable(d)
 
 
 def _consist_info(catalog, test: int) -> dict[str, dict[str, Any]]:
@@ -940,7 +943,7 @@ def run_batch(
     salt = {"trackaccel": _version(), "code": code_key}
     out.mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
-    failed: list[dict[str, str]] = [{"file": str(p), "error": msg} for p, msg in inv.failed]
+    failed: list[Failure] = [Failure(str(p), msg) for p, msg in inv.failed]
     for p, msg in inv.failed:
         log.error("%s: %s", p, msg)
 
@@ -967,7 +970,7 @@ def run_batch(
                 write_receipt(_calibration_receipt(cpath), key, [cpath])
             days[test] = dc
         except TrackaccelError as err:
-            failed.append({"file": str(tp), "error": str(err)})
+            failed.append(Failure(str(tp), str(err)))
             log.error("%s", err)
             days[test] = f"calibration of test {test} failed ({tp.name})"
 
@@ -981,7 +984,7 @@ def run_batch(
         part = out / f"site={site}" / f"run={run}" / PARTITION_FILE
         day = days.get(test)
         if not isinstance(day, DayCalibration):
-            failed.append({"file": str(path), "error": f"{path}: {day}"})
+            failed.append(Failure(str(path), f"{path}: {day}"))
             log.error("%s: %s", path, day)
             _drop_partition(part)
             continue
@@ -990,13 +993,13 @@ def run_batch(
             tpath = inv.truths.get(run)
             tsha = file_sha256(tpath) if tpath else None
         except OSError as err:
-            failed.append({"file": str(path), "error": f"{path}: cannot read: {err.strerror or err}"})
+            failed.append(Failure(str(path), f"{path}: cannot read: {err.strerror or err}"))
             continue
         wins = tuple(_clean_dict(w) for w in cat.windows_for_run(run).to_dicts()
                      if letters is None or str(w["letter"]) in letters)
         if not wins:
             msg = f"{path}: run {run} has none of the windows {', '.join(letters or ())} in the catalog"
-            failed.append({"file": str(path), "error": msg})
+            failed.append(Failure(str(path), msg))
             log.error("%s", msg)
             continue
         owners = _consist_info(cat, test)
@@ -1005,7 +1008,7 @@ def run_batch(
             try:
                 bogies = run_bogies(cat, run)
             except TrackaccelError as err:
-                failed.append({"file": str(path), "error": f"{path}: {err}"})
+                failed.append(Failure(str(path), f"{path}: {err}"))
                 log.error("%s: %s", path, err)
                 continue
         calib = {"factor": day.factor, "source": day.source, "sha256": day.sha256, "quality": day.quality,
@@ -1028,7 +1031,7 @@ def run_batch(
             cached.append({"run": run, "file": str(path), "partition": str(part), "key": key,
                            "sha256": rec.get("files", {}).get(PARTITION_FILE)})
             for w in rec.get("failed_windows", []):  # a reused run still reports its bad windows
-                failed.append({"file": str(path), "error": f"{path}: {w}"})
+                failed.append(Failure(str(path), f"{path}: {w}"))
         else:
             if part.is_file() and "changed since" in why:
                 log.warning("%s: %s; reprocessing run %d", part, why, run)
@@ -1046,13 +1049,13 @@ def run_batch(
         for task, res in zip(tasks, outcomes, strict=True):
             if is_failure(res):
                 msg = res.message if isinstance(res.error, TrackaccelError) else f"{task.path}: {res.kind}: {res.message}"
-                failed.append({"file": task.path, "error": msg})
+                failed.append(Failure(task.path, msg))
                 log.error("%s", msg)
                 _drop_partition(Path(task.partition))  # its old results no longer describe the file
             else:
                 done.append({**res, "key": task.key})
                 for w in res.get("failed_windows", []):  # the run's other windows are in the table
-                    failed.append({"file": task.path, "error": f"{task.path}: {w}"})
+                    failed.append(Failure(task.path, f"{task.path}: {w}"))
                     log.error("%s: %s", task.path, w)
     else:
         spec = executor if isinstance(executor, str) else getattr(executor, "spec", str(executor))
@@ -1081,7 +1084,7 @@ def run_batch(
                          for t, d in sorted(days.items()) if isinstance(d, DayCalibration)},
         "partitions": {f"site={cat.run(e['run'])['site']}/run={e['run']}": {
             "file": label(e["file"]), "key": e["key"], "sha256": e["sha256"]} for e in entries},
-        "failed": [{"file": label(f["file"]), "error": unrooted(f["error"], base)} for f in failed],
+        "failed": [{"file": label(f.item), "error": unrooted(f.reason, base)} for f in failed],
         # the folder relative paths above (and in the table) mean, relative to this folder
         "base": None if base is None else Path(os.path.relpath(Path(base).resolve(), out.resolve())).as_posix(),
     }

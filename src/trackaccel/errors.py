@@ -7,6 +7,8 @@ what is wrong, so the command line can print it as it is and exit non-zero witho
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 
 class TrackaccelError(Exception):
@@ -69,3 +71,41 @@ class QualityError(TrackaccelError):
 
 class ModelError(TrackaccelError):
     """The simulation could not be set up or did not converge."""
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One item (a file, a run, a site) that could not be processed while the rest went on.
+
+    The one shape of an item failure inside trackaccel: the batch, the pipeline's stages and the
+    runner all carry these. Their JSON outputs keep the keys each one has always written:
+    ``{"item", "reason"}`` for pipeline stages (:meth:`to_dict`), ``{"file", "error"}`` for the
+    batch (:meth:`as_file_error`); :meth:`from_dict` reads either.
+
+    Attributes
+    ----------
+    item : str
+        What failed (a path, ``"site 3"``, a record name).
+    reason : str
+        One line saying why (usually ``str(err)`` of a :class:`TrackaccelError`).
+    """
+
+    item: str
+    reason: str
+
+    def to_dict(self) -> dict[str, str]:
+        """``{"item", "reason"}`` (the pipeline's stage records and run summary)."""
+        return {"item": self.item, "reason": self.reason}
+
+    def as_file_error(self) -> dict[str, str]:
+        """``{"file", "error"}`` (the batch's result and manifest)."""
+        return {"file": self.item, "error": self.reason}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object] | Failure) -> Failure:
+        """From either key set (``item``/``reason`` or ``file``/``error``), or a Failure as it is."""
+        if isinstance(d, Failure):
+            return d
+        item = d.get("item", d.get("file", ""))
+        reason = d.get("reason", d.get("error", ""))
+        return cls(item="" if item is None else str(item), reason="" if reason is None else str(reason))

@@ -205,8 +205,8 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     res = _batch(rec, tmp_path / "out")
     assert res.processed == 1 and len(res.failed) == 1
     f = res.failed[0]
-    assert Path(f["file"]).name == "R96.parquet"
-    assert "R96.parquet" in f["error"] and "\n" not in f["error"]
+    assert Path(f.item).name == "R96.parquet"
+    assert "R96.parquet" in f.reason and "\n" not in f.reason
     assert sorted(p.relative_to(tmp_path / "out").as_posix() for p in (tmp_path / "out").rglob("*.parquet")) == [
         "site=4/run=120/part.parquet"]
 
@@ -219,7 +219,7 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     (rec3 / "R96.truth.parquet").unlink()  # (a truth of another length would fail the run)
     (rec3 / "R112_tone.parquet").unlink()
     res = _batch(rec3, tmp_path / "out3")
-    errors = {Path(f["file"]).name: f["error"] for f in res.failed}
+    errors = {Path(f.item).name: f.reason for f in res.failed}
     assert set(errors) == {"R96.parquet", "R120.parquet"}
     assert "window D" in errors["R96.parquet"] and "outside the record" in errors["R96.parquet"]
     assert "no calibration tone for test 3" in errors["R120.parquet"] and "R112_tone" in errors["R120.parquet"]
@@ -230,7 +230,7 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     # a rerun reuses run 96 and still reports its bad window
     again = _batch(rec3, tmp_path / "out3")
     assert (again.processed, again.skipped) == (0, 1)
-    assert any("window D" in f["error"] and "outside the record" in f["error"] for f in again.failed)
+    assert any("window D" in f.reason and "outside the record" in f.reason for f in again.failed)
 
 
 def test_kill_leaves_only_complete_partitions_and_resume_completes(recordings, tmp_path, monkeypatch):

@@ -28,7 +28,7 @@ def _text(res) -> str:
             lines.append(f"REBUILT    run {r['run']}: {r['reason']}")
     lines.append(f"wall time  {res.wall_time_s:.2f} s  (executor {res.executor})")
     for f in res.failed:
-        lines.append(f"FAILED     {f['error']}")
+        lines.append(f"FAILED     {f.reason}")
     return "\n".join(lines)
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trackaccel.errors import InputError, ParameterError, TrackaccelError
+from trackaccel.errors import Failure, InputError, ParameterError, TrackaccelError
 from trackaccel.executor import Executor, check_spec, get_executor
 from trackaccel.fsutil import atomic_write_text
 from trackaccel.jsonable import to_jsonable
@@ -463,8 +463,7 @@ def _run_stage(st: Stage, ss, spec: PipelineSpec, upstream, lazy, res: StageResu
             )
         res.files = files
         res.values = to_jsonable(out.values)
-        res.failures = unrooted([{"item": str(f.get("item", "")), "reason": str(f.get("reason", ""))}
-                                  for f in out.failures], spec.root)
+        res.failures = unrooted([Failure.from_dict(f).to_dict() for f in out.failures], spec.root)
         res.seconds = time.perf_counter() - t0
         res.status = RAN
         cache.save_manifest(

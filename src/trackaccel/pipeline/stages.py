@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from trackaccel.errors import InputError
+from trackaccel.errors import Failure, InputError
 from trackaccel.executor import get_executor
 from trackaccel.pipeline.params import Param
 
@@ -53,14 +53,15 @@ class StageOutput:
     values : dict
         JSON-serialisable values for later stages and for ``run --json`` (paths as strings
         relative to the pipeline root).
-    failures : list of dict
-        Items the stage could not process (``{"item": ..., "reason": ...}``); the stage itself
+    failures : list of Failure (or dict)
+        Items the stage could not process (:class:`trackaccel.errors.Failure`; a stage written
+        elsewhere may still give ``{"item": ..., "reason": ...}`` dicts); the stage itself
         succeeded with the others.
     """
 
     files: list[Path] = field(default_factory=list)
     values: dict[str, Any] = field(default_factory=dict)
-    failures: list[dict[str, str]] = field(default_factory=list)
+    failures: list[Failure | dict[str, str]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -247,10 +248,10 @@ class StageContext:
         """The result of the latest earlier stage with this id or stage name, or None."""
         return self._upstream.get(name)
 
-    def all_failed(self, what: str, failures: list[dict[str, Any]]) -> InputError:
+    def all_failed(self, what: str, failures: list[Failure] | list[dict[str, Any]]) -> InputError:
         """The one-line error of a stage none of whose items succeeded: ``stage 'ID': WHAT
         (item: reason; ...)``, naming the pipeline file. Raise what it returns."""
-        why = "; ".join(f"{f['item']}: {f['reason']}" if f.get("item") else str(f["reason"]) for f in failures)
+        why = "; ".join(f"{f.item}: {f.reason}" if f.item else f.reason for f in map(Failure.from_dict, failures))
         return InputError(self.pipeline.path, f"stage '{self.stage_id}': {what} ({why})")
 
     def need(self, name: str) -> StageResult:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from trackaccel.batch import run_batch
-from trackaccel.errors import InputError
+from trackaccel.errors import Failure, InputError
 from trackaccel.pipeline.code import code_files, fingerprint
 from trackaccel.pipeline.library._common import _catalog_files
 from trackaccel.pipeline.params import Param
@@ -60,7 +60,7 @@ def _batch_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         values={"results": ctx.rel(out), "csv": ctx.rel(res.csv) if res.csv else None, "manifest": ctx.rel(res.manifest),
                 "rows": res.rows, "runs": res.runs, "processed": res.processed, "up_to_date": res.skipped,
                 "method": res.method, "preset": res.preset, "reprocessed": res.reprocessed},
-        failures=[{"item": ctx.rel(f["file"]), "reason": f["error"]} for f in res.failed],
+        failures=[Failure(ctx.rel(f.item), f.reason) for f in res.failed],
     )
 
 

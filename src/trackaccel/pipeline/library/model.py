@@ -7,7 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from trackaccel.errors import ParameterError, TrackaccelError
+from trackaccel.errors import Failure, ParameterError, TrackaccelError
 from trackaccel.fit import fit_and_write
 from trackaccel.io.params import load_params
 from trackaccel.pipeline.library._common import _catalog_files
@@ -73,7 +73,7 @@ def _fit_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
                 catalog=str(ctx.path(params["catalog"])), stats_model=params.get("stats_model", "pooled"),
             )
         except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
+            failures.append(Failure(f"site {site}", str(err)))
             continue
         files += [Path(p) for p in written]
         sites[str(site)] = {"toml": ctx.rel(written[0]), "json": ctx.rel(written[1]), "kb_n_per_m": res.kb_n_per_m,
@@ -127,7 +127,7 @@ def _settlement_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
         if fit is not None:
             entry = fit.values.get("sites", {}).get(str(site))
             if entry is None:
-                failures.append({"item": f"site {site}", "reason": f"the fit stage '{fit.id}' has no fit for site {site}"})
+                failures.append(Failure(f"site {site}", f"the fit stage '{fit.id}' has no fit for site {site}"))
                 continue
             params_file = ctx.path(entry["toml"])
         try:
@@ -141,7 +141,7 @@ def _settlement_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
             if params["figures"]:
                 written = [*written, *save_figures(res, ctx.output(params["folder"]) / f"site-{site}")]
         except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
+            failures.append(Failure(f"site {site}", str(err)))
             continue
         files += [Path(p) for p in written]
         d = res.to_dict()

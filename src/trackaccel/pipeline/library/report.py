@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from trackaccel.errors import Failure
 from trackaccel.pipeline.library._common import _catalog_files
 from trackaccel.pipeline.params import Param
 from trackaccel.pipeline.stages import Stage, StageContext, StageOutput, register
@@ -55,7 +56,7 @@ def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
                                     outputs=stage_files, with_stats=params["stats"])
             rep = build_site_report(site, out_dir=ctx.out_dir, params={"pipeline": ctx.rel(ctx.pipeline.path), **params}, **kw)
         except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
+            failures.append(Failure(f"site {site}", str(err)))
             continue
         reports.append(rep)
         files += [rep.html, rep.pdf]

@@ -8,6 +8,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from trackaccel.errors import Failure
 from trackaccel.estimate import process_record, user_context
 from trackaccel.pipeline.library._common import _stage_meta, write_table
 from trackaccel.pipeline.params import Param
@@ -68,7 +69,7 @@ def _ingest_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     for f in files:
         target = store / (f.stem + ".parquet")
         if target in seen:
-            failures.append({"item": ctx.rel(f), "reason": str(InputError(ctx.rel(f), f"same store name as {seen[target]} ({target.name})"))})
+            failures.append(Failure(ctx.rel(f), str(InputError(ctx.rel(f), f"same store name as {seen[target]} ({target.name})"))))
             continue
         seen[target] = ctx.rel(f)
         jobs.append({"path": str(f), "target": str(target), "fs": params["fs"], "name": ctx.rel(f)})
@@ -76,7 +77,7 @@ def _ingest_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     records, written = [], []
     for job, out in zip(jobs, outs, strict=True):
         if not out and not isinstance(out, dict):
-            failures.append({"item": job["name"], "reason": out.message})
+            failures.append(Failure(job["name"], out.message))
             continue
         written.append(Path(out["parquet"]))
         records.append({**out, "parquet": ctx.rel(out["parquet"])})
@@ -306,7 +307,7 @@ def _process_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     rows, files, failures = [], [], []
     for job, out in zip(jobs, outs, strict=True):
         if not out and not isinstance(out, dict):
-            failures.append({"item": job["source"], "reason": out.message})
+            failures.append(Failure(job["source"], out.message))
             continue
         rows.append({**out["row"], "calibration_source": factor_src})
         files.extend(Path(f) for f in out["files"])
