@@ -47,7 +47,7 @@ CHECKED = (
     "trackaccel.catalog",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
-PACKAGES = {"trackaccel.io", "trackaccel.signal"}
+PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 
