@@ -7,7 +7,7 @@ catalog), optionally with the synthetic ground truth ``R<run>.truth.parquet`` be
 (:mod:`trackaccel.synth.recording`). :func:`run_batch`
 
 1. calibrates each test day from its tone (:func:`trackaccel.signal.calibrate.calibrate`);
-2. cuts each run into its bogie windows from the catalog (:meth:`Catalog.windows_for_run`);
+2. cuts each run into its bogie windows from the catalog (:meth:`Catalog.run_windows`);
 3. integrates through the one record path, :func:`trackaccel.estimate.process_record`.
    The default (no method or preset named) is ``model-fit``, fitted ONCE to the whole run
    record with every bogie of the day's consist placed in time from the catalog
@@ -70,7 +70,7 @@ import pyarrow.parquet as pq
 
 from trackaccel import __version__
 from trackaccel.bogie_plan import BOGIE_CENTRES_M, vehicle_model
-from trackaccel.catalog import load_catalog, vehicle_class
+from trackaccel.catalog import Catalog, VehiclePart, Window, load_catalog, vehicle_class
 from trackaccel.errors import Failure, InputError, ParameterError, TrackaccelError
 from trackaccel.estimate.catalog_context import run_bogies, run_record_context, whole_run_context
 from trackaccel.estimate.interval import ERROR_STATS
@@ -393,7 +393,7 @@ class RunTask:
     date: str
     path: str
     sha256: str
-    windows: tuple[dict[str, Any], ...]
+    windows: tuple[Window, ...]
     owners: dict[str, dict[str, Any]]  # owner id -> vehicle_id, vehicle_class, kind, preset, axle load
     calibration: dict[str, Any]  # factor, source, sha256, quality, key
     method: str
@@ -418,35 +418,26 @@ class RunTask:
 WHOLE_RUN_METHODS = ("model-fit",)
 
 
-def _owner_id(owner: str) -> str:
-    """Consist short id of a window owner (``18(2)`` -> ``18``)."""
-    return re.sub(r"\(\d+\)$", "", owner.strip())
-
-
-def _segments(win: dict[str, Any], owners: list[str], info: dict[str, dict[str, Any]],
-              start: int, stop: int, fs: float, speed_kmh: float) -> list[tuple[str, str, int, int]]:
-    """(owner, bogie role, segment start, segment stop) of each vehicle of a window [samples].
+def _segments(win: Window, info: dict[str, dict[str, Any]], start: int, stop: int, fs: float,
+              speed_kmh: float) -> list[tuple[VehiclePart, str, int, int]]:
+    """(vehicle, bogie role, segment start, segment stop) of each vehicle of a window [samples].
 
     A pair window is split midway between its two bogies' expected passing times
     (:func:`bogie_times`).
     """
-    kind = str(win["kind"])
-    if len(owners) == 1:
-        role = kind
-        m = re.search(r"\((\d+)\)$", owners[0])
-        if m:
-            role = f"articulated {m.group(1)}"
-        return [(owners[0], role, start, stop)]
-    if len(owners) != 2:
-        raise ParameterError(f"window {win['letter']}: cannot split a window of {len(owners)} vehicles")
-    ta, tb = bogie_times(win, owners, info, speed_kmh)
+    parts = win.parts
+    if len(parts) == 1:
+        role = win.kind if parts[0].articulated is None else f"articulated {parts[0].articulated}"
+        return [(parts[0], role, start, stop)]
+    if len(parts) != 2:
+        raise ParameterError(f"window {win.letter}: cannot split a window of {len(parts)} vehicles")
+    ta, tb = bogie_times(win, info, speed_kmh)
     cut = start + int(round(0.5 * (ta + tb) * fs))
     cut = min(max(cut, start + 1), stop - 1)
-    return [(owners[0], "trail", start, cut), (owners[1], "lead", cut, stop)]
+    return [(parts[0], "trail", start, cut), (parts[1], "lead", cut, stop)]
 
 
-def bogie_times(win: dict[str, Any], owners: list[str], info: dict[str, dict[str, Any]],
-                speed_kmh: float) -> tuple[float, ...]:
+def bogie_times(win: Window, info: dict[str, dict[str, Any]], speed_kmh: float) -> tuple[float, ...]:
     """Expected passing time of each bogie of a window, from the window start [s].
 
     The listing's window boundaries are vehicle centres (as :mod:`trackaccel.synth.recording`
@@ -455,18 +446,18 @@ def bogie_times(win: dict[str, Any], owners: list[str], info: dict[str, dict[str
     one's; an articulated bogie sits at its window's middle.
     """
     v = float(speed_kmh) / 3.6
-    dur = float(win["end_s"]) - float(win["start_s"])
-    kind = str(win["kind"])
+    dur = float(win.end_s) - float(win.start_s)
+    parts = win.parts
 
-    def half(o: str) -> float:
-        return BOGIE_CENTRES_M[info[_owner_id(o)]["kind"]] / 2 / v
+    def half(p: VehiclePart) -> float:
+        return BOGIE_CENTRES_M[info[p.short_id]["kind"]] / 2 / v
 
-    if len(owners) == 2:
-        return (half(owners[0]), dur - half(owners[1]))
-    if kind == "lead":
-        return (max(0.0, dur - half(owners[0])),)
-    if kind == "trail":
-        return (min(dur, half(owners[0])),)
+    if len(parts) == 2:
+        return (half(parts[0]), dur - half(parts[1]))
+    if win.kind == "lead":
+        return (max(0.0, dur - half(parts[0])),)
+    if win.kind == "trail":
+        return (min(dur, half(parts[0])),)
     return (dur / 2,)
 
 
@@ -551,9 +542,9 @@ def process_run(task: RunTask) -> dict[str, Any]:
     bad_windows: list[str] = []  # a bad window costs that window, not the run
     windows = []
     for win in task.windows:  # every window inside the record before any work
-        s, e = int(round(float(win["start_s"]) * rec.fs)), int(round(float(win["end_s"]) * rec.fs))
+        s, e = int(round(float(win.start_s) * rec.fs)), int(round(float(win.end_s) * rec.fs))
         if not 0 <= s < e <= rec.n:
-            bad_windows.append(f"window {win['letter']} ({s}:{e} samples) lies outside the record "
+            bad_windows.append(f"window {win.letter} ({s}:{e} samples) lies outside the record "
                                f"({rec.n} samples, {rec.n / rec.fs:.3f} s)")
         else:
             windows.append(win)
@@ -576,9 +567,8 @@ def process_run(task: RunTask) -> dict[str, Any]:
         except ParameterError as err:
             raise InputError(path, f"whole-run {task.method}: {err}") from None
     for win in windows:
-        s = int(round(float(win["start_s"]) * rec.fs))
-        e = int(round(float(win["end_s"]) * rec.fs))
-        owners = str(win["vehicles"]).split("|")
+        s = int(round(float(win.start_s) * rec.fs))
+        e = int(round(float(win.end_s) * rec.fs))
         if whole is not None:
             pres = whole
         else:
@@ -586,7 +576,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
                 pres = process_record(rec, method=task.method, preset=task.preset, factor=factor, window=(s, e),
                                       polarity=task.polarity, **overrides)
             except ParameterError as err:
-                bad_windows.append(f"window {win['letter']}: {err}")
+                bad_windows.append(f"window {win.letter}: {err}")
                 continue
         res = pres.result
         if not steps:  # the steps (read, scale, integrate) are the same for every window
@@ -595,21 +585,21 @@ def process_run(task: RunTask) -> dict[str, Any]:
                 steps.append({"name": "fit_result", "params": _jsonable(res.fit)})
         d = res.record.samples
         step = max(1, (e - s) // TRACE_POINTS)
-        traces.append((str(win["letter"]), res.record.time[s:e:step], 1e3 * np.asarray(d[s:e:step])))
+        traces.append((win.letter, res.record.time[s:e:step], 1e3 * np.asarray(d[s:e:step])))
         a, b = res.peak_region
         a, b = max(a, s), min(b, e)
         wpk = excursions(d, a, b)
         n_clip = int(clipped[s:e].sum())
         if n_clip:
-            log.warning("%s: window %s has %d samples clipped at the digitiser's limits", path, win["letter"], n_clip)
-        segs = _segments(win, owners, task.owners, s, e, rec.fs, task.speed_kmh)
+            log.warning("%s: window %s has %d samples clipped at the digitiser's limits", path, win.letter, n_clip)
+        segs = _segments(win, task.owners, s, e, rec.fs, task.speed_kmh)
         seg_rows = []
-        for owner, role, s0, s1 in segs:
+        for part, role, s0, s1 in segs:
             lo, hi = max(a, s0), min(b, s1)
             if hi <= lo:  # the peak region does not reach this vehicle's part
                 lo, hi = s0, s1
             ex = excursions(d, lo, hi)
-            v = task.owners[_owner_id(owner)]
+            v = task.owners[part.short_id]
             peak = 1e3 * ex.peak_m
             low, high = pres.interval_for(peak) or (None, None)
             true_pk = err_mm = rel = None
@@ -619,9 +609,9 @@ def process_run(task: RunTask) -> dict[str, Any]:
                 err_mm = peak - true_pk
                 rel = err_mm / true_pk if true_pk > 0 else None
             row = {
-                "run": task.run, "window": str(win["letter"]), "vehicle": owner,
-                "vehicles": str(win["vehicles"]), "vehicle_class": v["vehicle_class"], "bogie": role,
-                "kind": str(win["kind"]), "speed_kmh": float(task.speed_kmh), "site": task.site,
+                "run": task.run, "window": win.letter, "vehicle": part.label,
+                "vehicles": win.vehicles, "vehicle_class": v["vehicle_class"], "bogie": role,
+                "kind": win.kind, "speed_kmh": float(task.speed_kmh), "site": task.site,
                 "test": task.test, "date": task.date, "start_sample": s, "end_sample": e,
                 "segment_start": lo, "segment_end": hi,
                 "calibration_factor": factor, "calibration_source": task.calibration["source"],
@@ -639,7 +629,7 @@ def process_run(task: RunTask) -> dict[str, Any]:
             rows.append(row)
             seg_rows.append(row)
         if task.plots_dir:
-            plots.append((str(win["letter"]), res, (s, e), seg_rows))
+            plots.append((win.letter, res, (s, e), seg_rows))
     if not rows:
         raise InputError(path, "; ".join(bad_windows))
     _write_partition(task, rows, steps)
@@ -840,13 +830,16 @@ class BatchResult:
         return _jsonable(d)
 
 
-def _consist_info(catalog, test: int) -> dict[str, dict[str, Any]]:
+def _consist_info(catalog: Catalog, test: int) -> dict[str, dict[str, Any]]:
+    """Short id -> what the batch records of each vehicle of the day's consist (the JSON form
+    that goes into the run's key): ``vehicle_id``, ``vehicle_class``, ``kind``, ``preset``,
+    ``axle_load_t``."""
     out = {}
-    for row in catalog.consist_for_test(test).to_dicts():
+    for row in catalog.consist(test).vehicles:
         preset, load, kind = vehicle_model(row)
-        out[str(row["short_id"])] = {"vehicle_id": str(row["vehicle_id"]),
-                                     "vehicle_class": vehicle_class(str(row["vehicle_id"])),
-                                     "kind": kind, "preset": preset, "axle_load_t": load}
+        out[str(row.short_id)] = {"vehicle_id": str(row.vehicle_id),
+                                  "vehicle_class": vehicle_class(str(row.vehicle_id)),
+                                  "kind": kind, "preset": preset, "axle_load_t": load}
     return out
 
 
@@ -979,8 +972,8 @@ def run_batch(
     cached: list[dict[str, Any]] = []
     reprocessed: list[dict[str, Any]] = []
     for run, path in sorted(inv.runs.items()):
-        info = cat.run(run)
-        test, site = int(info["test"]), int(info["site"])
+        info = cat.run_info(run)
+        test, site = info.test, info.site
         part = out / f"site={site}" / f"run={run}" / PARTITION_FILE
         day = days.get(test)
         if not isinstance(day, DayCalibration):
@@ -995,8 +988,7 @@ def run_batch(
         except OSError as err:
             failed.append(Failure(str(path), f"{path}: cannot read: {err.strerror or err}"))
             continue
-        wins = tuple(_clean_dict(w) for w in cat.windows_for_run(run).to_dicts()
-                     if letters is None or str(w["letter"]) in letters)
+        wins = tuple(w for w in cat.run_windows(run) if letters is None or w.letter in letters)
         if not wins:
             msg = f"{path}: run {run} has none of the windows {', '.join(letters or ())} in the catalog"
             failed.append(Failure(str(path), msg))
@@ -1016,10 +1008,13 @@ def run_batch(
         key = params_hash({
             "version": SCHEMA_VERSION, **salt, "input": sha, "calibration": day.key, "method": mname,
             "params": _jsonable(mparams), "quantiles": quant, "polarity": polarity,
-            "catalog": {"run": _clean_dict(info), "windows": wins, "owners": owners}, "truth": tsha,
+            "catalog": {"run": _clean_dict(info.to_dict()), "windows": [_clean_dict(w.to_dict()) for w in wins],
+                        "owners": owners}, "truth": tsha,
             "whole_run": _jsonable(bogies) if bogies else None,
         })
-        task = RunTask(run=run, test=test, site=site, speed_kmh=float(info["speed_kmh"]), date=str(info["date"]),
+        speed = info.speed_kmh
+        assert speed is not None  # the catalog's checks: a run with windows is a test run, with a speed
+        task = RunTask(run=run, test=test, site=site, speed_kmh=float(speed), date=str(info.date),
                        path=str(path), sha256=sha, windows=wins, owners=owners, calibration=calib,
                        method=mname, preset=pname, params=mparams, quantiles=quant, polarity=polarity,
                        truth_path=str(tpath) if tpath else None, truth_sha256=tsha, partition=str(part),
@@ -1082,7 +1077,7 @@ def run_batch(
         "calibrations": {str(t): {"file": d.source, "sha256": d.sha256, "factor": d.factor, "key": d.key,
                                   "quality": d.quality}
                          for t, d in sorted(days.items()) if isinstance(d, DayCalibration)},
-        "partitions": {f"site={cat.run(e['run'])['site']}/run={e['run']}": {
+        "partitions": {f"site={cat.run_info(e['run']).site}/run={e['run']}": {
             "file": label(e["file"]), "key": e["key"], "sha256": e["sha256"]} for e in entries},
         "failed": [{"file": label(f.item), "error": unrooted(f.reason, base)} for f in failed],
         # the folder relative paths above (and in the table) mean, relative to this folder
@@ -1150,7 +1145,7 @@ def process_and_receipt(task: RunTask) -> dict[str, Any]:
     part = Path(task.partition)
     files = [part, part.with_name(TRACES_FILE)]
     if task.plots_dir:
-        files += [q for q in (_plot_path(task, str(w["letter"])) for w in task.windows) if q.is_file()]
+        files += [q for q in (_plot_path(task, w.letter) for w in task.windows) if q.is_file()]
     write_receipt(part.parent / RECEIPT, task.key, files, run=task.run, plots=_plots_label(task),
                    failed_windows=list(res.get("failed_windows", [])))
     return {**res, "sha256": file_sha256(part)}

@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+from trackaccel.catalog import Window, parse_vehicles
 from trackaccel.errors import ParameterError
 from trackaccel.estimate import context_free as cf
 from trackaccel.estimate.catalog_context import run_record_context
@@ -198,7 +199,11 @@ def test_pipeline_stage_and_batch_give_process_record_numbers(sp, fitted, tmp_pa
     assert (row["peak_low_mm"], row["peak_high_mm"]) == (direct.peak_interval_mm or (None, None))
     # the batch's whole-run model fit of a one-bogie "run", as process_record with that context
     bogies = ({"preset": "aqmh4228", "axle_load_t": None, "t_centre_s": CENTRE, "owner": "4228", "which": "lead"},)
-    win = {"letter": "B", "start_s": 0.0, "end_s": sp.record.n / sp.record.fs, "vehicles": "4228", "kind": "lead"}
+    n = sp.record.n  # the whole record as one lead window (the catalog's typed row)
+    win = Window(run=900, run_label="900S", test=1, site=1, speed_kmh_listed=int(SPEED), letter="B", vehicles="4228",
+                 kind="lead", start_ksample=0, end_ksample=n // 1000, vehicles_raw=None, letter_raw=None,
+                 source_line=None, flag=None, start_sample=0, end_sample=n, start_s=0.0, end_s=n / sp.record.fs,
+                 fs_hz=int(sp.record.fs), parts=parse_vehicles("4228"))
     owners = {"4228": {"vehicle_id": "4228", "vehicle_class": "AQMH 4228", "kind": "wagon", "preset": "aqmh4228",
                        "axle_load_t": None}}
     from trackaccel.estimate.methods import resolve_params

@@ -341,17 +341,16 @@ def test_bogie_times_agree_with_the_synthetic_placement():
         plan = plan_run(cat, run)
         placed = {(b.owner, b.which): b.t_centre_s for b in plan.bogies}
         owners = B._consist_info(cat, cat.test_for_run(run))
-        for w in cat.windows_for_run(run).to_dicts():
-            vs = w["vehicles"].split("|")
-            if w["kind"] not in ("lead", "trail", "pair"):
+        for w in cat.run_windows(run):
+            if w.kind not in ("lead", "trail", "pair"):
                 continue
-            which = ["trail", "lead"] if w["kind"] == "pair" else [w["kind"]]
-            got = B.bogie_times(w, vs, owners, plan.speed_kmh)
-            for o, role, t in zip(vs, which, got, strict=True):
-                if "(" in o:  # AQYY 18's articulated bogies are placed by their own windows
+            which = ["trail", "lead"] if w.kind == "pair" else [w.kind]
+            got = B.bogie_times(w, owners, plan.speed_kmh)
+            for part, role, t in zip(w.parts, which, got, strict=True):
+                if part.articulated is not None:  # AQYY 18's articulated bogies are placed by their own windows
                     continue
                 # 1 sample at 32 kHz: both compute centre -/+ half the bogie centres over the speed
-                assert w["start_s"] + t == pytest.approx(placed[(o, role)], abs=1 / FS), (run, w["letter"], o)
+                assert w.start_s + t == pytest.approx(placed[(part.label, role)], abs=1 / FS), (run, w.letter, part)
 
 
 def test_results_folder_mirrors_the_recordings(recordings, tmp_path):

@@ -1,4 +1,4 @@
-"""The field-test catalog: one typed, validated loader for the thesis's field log and results.
+r"""The field-test catalog: one typed, validated loader for the thesis's field log and results.
 
 The catalog is a folder of CSV files (``raw/catalog/`` in the repository; see its
 ``PROVENANCE.md``). Each table has a :class:`TableSchema` (column names, dtypes, nullability,
@@ -9,7 +9,9 @@ number (the header is line 1) and the column.
 
 The package: :mod:`~trackaccel.catalog.schema` (the tables' schemas and :func:`read_table`),
 :mod:`~trackaccel.catalog.checks` (the cross-table checks), :mod:`~trackaccel.catalog.classes`
-(vehicle classes of the statistics) and this module (the :class:`Catalog` and its loaders).
+(vehicle classes of the statistics), :mod:`~trackaccel.catalog.rows` (the typed rows the rooms
+above receive: :class:`Run`, :class:`Window` with its parsed :class:`VehiclePart`\ s,
+:class:`Consist`) and this module (the :class:`Catalog` and its loaders).
 
 Examples
 --------
@@ -38,6 +40,14 @@ import polars as pl
 
 from trackaccel.catalog.checks import _CROSS_CHECKS
 from trackaccel.catalog.classes import VEHICLE_CLASSES, normalise_class, vehicle_class
+from trackaccel.catalog.rows import (
+    Consist,
+    ConsistVehicle,
+    Run,
+    VehiclePart,
+    Window,
+    parse_vehicles,
+)
 from trackaccel.catalog.schema import (
     DEFAULT_CATALOG,
     FS_HZ,
@@ -173,6 +183,21 @@ class Catalog:
             difference_v=r["difference_v"], accelerometer_factor=r["accelerometer_factor"], flag=r["flag"],
         )
 
+    # -- typed rows (what the rooms above use) -------------------------------------------
+    def run_info(self, run: int) -> Run:
+        """The log row of one run (raises ParameterError if the run is not logged)."""
+        return Run.from_row(self.run(run))
+
+    def run_windows(self, run: int) -> tuple[Window, ...]:
+        """The bogie windows of a digitised run in passing order, each with its parsed vehicles
+        (:meth:`windows_for_run` as typed rows)."""
+        return tuple(Window.from_row(r, FS_HZ) for r in self.windows_for_run(run).iter_rows(named=True))
+
+    def consist(self, test: int) -> Consist:
+        """The test day's consist in running order (:meth:`consist_for_test` as typed rows)."""
+        return Consist(test=int(test), vehicles=tuple(
+            ConsistVehicle.from_row(r) for r in self.consist_for_test(test).iter_rows(named=True)))
+
     def test_for_run(self, run: int) -> int:
         return int(self.run(run)["test"])
 
@@ -251,5 +276,5 @@ __all__ = [
     "FS_HZ", "DEFAULT_CATALOG", "VEHICLE_CLASSES", "KNOWN_UNLISTED_WINDOWS", "Column", "TableSchema",
     "SCHEMAS", "TABLES", "Catalog", "Calibration", "load_catalog", "load_table", "read_table",
     "vehicle_class", "normalise_class", "resolve_catalog_path", "RESULT_HEADER_ALIASES", "SITE", "TEST", "RUN",
-    "SPEED",
+    "SPEED", "Run", "Window", "VehiclePart", "Consist", "ConsistVehicle", "parse_vehicles",
 ]

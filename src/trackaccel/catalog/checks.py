@@ -5,12 +5,12 @@ Each raises :class:`~trackaccel.errors.InputError` naming the file, the CSV line
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import polars as pl
 
+from trackaccel.catalog.rows import parse_vehicles
 from trackaccel.catalog.schema import KNOWN_UNLISTED_WINDOWS, RESULT_HEADER_ALIASES
 from trackaccel.errors import InputError
 
@@ -89,10 +89,9 @@ def _check_windows(cat: Catalog) -> None:
             _fail(cat, "windows", r, "run_label", f"label {r['run_label']} does not belong to run {r['run']}")
         if r["end_ksample"] <= r["start_ksample"]:
             _fail(cat, "windows", r, "end_ksample", f"window ends ({r['end_ksample']}) at or before its start ({r['start_ksample']})")
-        for v in r["vehicles"].split("|"):
-            sid = re.sub(r"\(\d+\)$", "", v)
-            if sid not in ids.get(r["test"], set()):
-                _fail(cat, "windows", r, "vehicles", f"vehicle {v} is not in test {r['test']}'s consist")
+        for part in parse_vehicles(r["vehicles"]):
+            if part.short_id not in ids.get(r["test"], set()):
+                _fail(cat, "windows", r, "vehicles", f"vehicle {part.label} is not in test {r['test']}'s consist")
 
 
 def _check_peaks(cat: Catalog) -> None:

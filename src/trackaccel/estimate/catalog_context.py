@@ -72,23 +72,25 @@ def catalog_context(rec, catalog, run: int | None = None) -> tuple[RecordContext
     run = rec.meta.run if run is None else int(run)
     if run is None:
         raise ParameterError("the record names no run")
-    info = catalog.run(int(run))
+    info = catalog.run_info(int(run))
     bogies = run_bogies(catalog, int(run))
-    wins = catalog.windows_for_run(int(run)).to_dicts()
+    wins = catalog.run_windows(int(run))
     offset = 0.0
     letter = str((rec.meta.extra or {}).get("letter") or "").strip().upper()
-    run_end = max(float(w["end_s"]) for w in wins)
+    run_end = max(w.end_s for w in wins)
     if letter and rec.n / rec.fs < 0.9 * run_end:  # a single-window record: starts at its window
-        w = [w for w in wins if str(w["letter"]).upper() == letter]
+        w = [w for w in wins if w.letter.upper() == letter]
         if not w:
             raise ParameterError(f"run {run} has no window {letter} in the catalog")
-        offset = float(w[0]["start_s"])
+        offset = float(w[0].start_s)
     elif rec.n / rec.fs < 0.9 * run_end:
         raise ParameterError(f"the record ({rec.n / rec.fs:.3f} s) is shorter than run {run} "
                              f"({run_end:.3f} s to its last window) and names no window letter")
     shifted = [{**b, "t_centre_s": float(b["t_centre_s"]) - offset} for b in bogies]
     where = f"catalog run {run}" + (f", window {letter}" if offset else "")
-    ctx = run_record_context(shifted, rec.n, rec.fs, float(info["speed_kmh"]), int(info["site"]), where)
+    if info.speed_kmh is None:
+        raise ParameterError(f"run {run} has no logged speed (a calibration run?)")
+    ctx = run_record_context(shifted, rec.n, rec.fs, float(info.speed_kmh), info.site, where)
     note = f"{where}: {len(ctx.bogies)} bogies at {ctx.speed_kmh:g} km/h, site {ctx.site}"
     return ctx, note
 

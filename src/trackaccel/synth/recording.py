@@ -267,12 +267,12 @@ def write_tone(catalog, test: int, out_dir: str | os.PathLike[str], *, seed: int
     if day.height == 0:
         raise ParameterError(f"test {test} is not a test day of the catalog (1-4)")
     run = int(day["calibration_run"][0])
-    info = catalog.run(run)
+    info = catalog.run_info(run)
     chain = chain_for_test(test, noise)
     out = tone(chain, _run_seed(seed, run), duration_s=duration_s)
     path = Path(out_dir) / f"R{run}_tone.txt"
-    meta = ChannelMeta(run=run, site=int(info["site"]), channel=16, position="1 VRMS calibration tone",
-                       tape=str(info["tape"] or ""), date=str(info["date"]), source=path_label(Path.cwd())(path),
+    meta = ChannelMeta(run=run, site=info.site, channel=16, position="1 VRMS calibration tone",
+                       tape=str(info.tape or ""), date=str(info.date), source=path_label(Path.cwd())(path),
                        extra={"synthetic": True, "test": test, "seed": int(seed), "noise": noise,
                               "true_factor": out.info["true_factor"], "tone_hz": out.info["tone_hz"],
                               "chain": chain.to_dict()})
