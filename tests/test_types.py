@@ -45,9 +45,11 @@ CHECKED = (
     "trackaccel.model.weld_profiles",
     "trackaccel.settlement",
     "trackaccel.catalog",
+    "trackaccel.bogie_plan",
+    "trackaccel.batch",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
-PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog"}
+PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
+import trackaccel
 from trackaccel import batch as B
 from trackaccel.catalog import load_catalog
 from trackaccel.provenance import file_sha256
@@ -625,7 +626,7 @@ def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(recordings,
     ref = run_pipeline(_project(recordings, ref_dir), executor="serial")
     assert ref.ok
     p = _project(recordings, dead_dir)
-    src = str(Path(B.__file__).resolve().parents[1])
+    src = str(Path(trackaccel.__file__).resolve().parents[1])  # the src folder of this checkout
     code = f"from trackaccel.pipeline import run_pipeline; run_pipeline({str(p)!r}, executor='serial')"
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": src})
     first = dead_dir / "reports" / "batch" / "site=2" / "run=96" / B.RECEIPT
