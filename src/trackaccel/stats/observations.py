@@ -127,7 +127,7 @@ def observations(
         cast = s.cast(pl.Float64, strict=False)
         bad = (cast.is_null() | cast.is_nan()) if cast.dtype == pl.Float64 else cast.is_null()
         if bad.any():
-            i = int(bad.arg_max())
+            i = int(bad.arg_max() or 0)
             raise InputError(source, f"missing or non-numeric value {s[i]!r}", line=i + line_offset, field=c)
         num[c] = cast
     checks = [
@@ -137,11 +137,11 @@ def observations(
     ]
     for c, bad, what in checks:
         if bad.any():
-            i = int(bad.arg_max())
+            i = int(bad.arg_max() or 0)
             raise InputError(source, f"{what}: {df[c][i]!r}", line=i + line_offset, field=c)
     vs = df[vcol].cast(pl.String, strict=False)
     if vs.is_null().any() or (vs.str.strip_chars() == "").any():
-        i = int((vs.is_null() | (vs.str.strip_chars() == "")).arg_max())
+        i = int((vs.is_null() | (vs.str.strip_chars() == "")).arg_max() or 0)
         raise InputError(source, "missing vehicle", line=i + line_offset, field=vcol)
 
     if vcol == "vehicle_class":
@@ -166,7 +166,7 @@ def observations(
         "_bogie": _bogie_key(df, vcol),
     }).explode("vehicle_class")
     if unit != "value" and out["run"].is_null().any():
-        i = int(out["run"].is_null().arg_max())
+        i = int(out["run"].is_null().arg_max() or 0)
         raise InputError(source, "missing or non-integer run", line=int(out["_row"][i]) + line_offset, field="run")
     if unit == "value":
         res = out.with_columns(n_values=pl.lit(1, dtype=pl.UInt32))
@@ -186,7 +186,7 @@ def observations(
 
 
 def _bogie_key(df: pl.DataFrame, vcol: str) -> pl.Series:
-    parts = [c for c in ("letter", "window") if c in df.columns]
+    parts: list[str] = [c for c in ("letter", "window") if c in df.columns]
     if vcol == "vehicle":
         parts.append("vehicle")
     if not parts:

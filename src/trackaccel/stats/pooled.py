@@ -8,6 +8,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -98,7 +99,7 @@ class PooledFit:
     residuals: np.ndarray
     studentized: np.ndarray
     observations: pl.DataFrame
-    result: object = field(repr=False, default=None)
+    result: Any = field(repr=False, default=None)  # statsmodels RegressionResults
 
 
 def _group_keys(obs: pl.DataFrame, by: Sequence[str]) -> list[tuple]:

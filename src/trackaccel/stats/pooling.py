@@ -108,16 +108,19 @@ def pooling_check_from_observations(
 ) -> PoolingCheck:
     """:func:`pooling_check` on observations already reduced (see :func:`observations`)."""
     by = tuple(by)
-    kw = {"by": by, "reference_speed_kmh": reference_speed_kmh, "confidence": confidence}
-    base = pooled_regression(obs, **kw)
+    def fit(own_slope: Sequence[tuple] = ()) -> PooledFit:
+        return pooled_regression(obs, by=by, reference_speed_kmh=reference_speed_kmh, confidence=confidence,
+                                 own_slope=own_slope)
+
+    base = fit()
     groups = list(base.lines)
-    everyone = pooled_regression(obs, own_slope=groups, **kw)
+    everyone = fit(groups)
     overall = _f_test(base, everyone, "equal slopes across sites, all classes (F)")
     by_class: dict = {}
     if "vehicle_class" in by:
         ci = by.index("vehicle_class")
         for cls in dict.fromkeys(g[ci] for g in groups):
-            alt = pooled_regression(obs, own_slope=[g for g in groups if g[ci] == cls], **kw)
+            alt = fit([g for g in groups if g[ci] == cls])
             by_class[cls] = _f_test(base, alt, f"equal slopes across sites, {cls} (F)")
     resid = obs.with_columns(
         pl.Series("fitted_mm", base.fitted), pl.Series("residual_mm", base.residuals),
