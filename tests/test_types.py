@@ -47,9 +47,12 @@ CHECKED = (
     "trackaccel.catalog",
     "trackaccel.bogie_plan",
     "trackaccel.batch",
+    "trackaccel.stats",
+    "trackaccel.fit",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
-PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch"}
+PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch", "trackaccel.settlement",
+            "trackaccel.stats", "trackaccel.fit"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 
