@@ -52,7 +52,8 @@ The package
 :mod:`~trackaccel.batch.process` (one run: windows, segments, peaks), :mod:`~trackaccel.batch.table`
 (partitions, traces, the CSV, reading them back), :mod:`~trackaccel.batch.figure` (a window's
 figure), :mod:`~trackaccel.batch.reuse` (receipts and stale partitions) and
-:mod:`~trackaccel.batch.run` (:func:`run_batch`, the manifest).
+:mod:`~trackaccel.batch.run` (:func:`run_batch`, the manifest). Every name (and the private
+helpers the tests and benchmarks use) stays importable from ``trackaccel.batch``.
 
 References
 ----------
@@ -62,8 +63,6 @@ Thesis 4.7 (digitised windows), 4.8 (tone calibration, Table 4.2), 4.9 (double i
 
 from __future__ import annotations
 
-# The public names, and the private helpers the tests, benchmarks and the pipeline reach for, stay
-# importable from trackaccel.batch (the module this package replaced).
 from trackaccel.batch.calibration import (  # noqa: F401
     ACCELEROMETER_FACTOR,
     DayCalibration,
