@@ -1,8 +1,11 @@
-"""Shared test configuration: headless matplotlib, paths to the repository's data."""
+"""Shared test configuration: headless matplotlib, paths to the repository's data, and the
+small pipeline the pipeline, batch, report and path tests run (one builder, :func:`small_pipeline`)."""
 
 import json
 import os
+import shutil
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +20,79 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+# The stages of the small pipeline: the signal chain of the example records (4.7-4.9) and the
+# batch of a recordings folder with what reads it (damping, statistics). No model fit: minutes.
+_SIGNAL_STAGES = """
+[[stages]]
+stage = "ingest"
+inputs = {inputs}
+
+[[stages]]
+stage = "calibrate"
+plot = false
+
+[[stages]]
+stage = "process"
+preset = "thesis"
+plots = false
+"""
+_BATCH_STAGES = """
+[[stages]]
+stage = "batch"
+recordings = "{recordings}"
+preset = "thesis"
+windows = ["B", "D"]
+
+[[stages]]
+stage = "damping"
+
+[[stages]]
+stage = "stats"
+source = "measured"
+plots = false
+"""
+
+
+def write_small_pipeline(path: Path, *, root: str, output: str, inputs: Sequence[str] | None = None,
+                         recordings: str | None = None, name: str = "small") -> Path:
+    """Write a small pipeline file: ingest/calibrate/process of ``inputs`` (when given) and
+    batch/damping/stats of ``recordings`` (when given), windows B and D only, serial-friendly."""
+    text = f'[pipeline]\nname = "{name}"\nroot = "{root}"\noutput = "{output}"\n'
+    if inputs is not None:
+        text += _SIGNAL_STAGES.format(inputs=json.dumps(list(inputs)))
+    if recordings is not None:
+        text += _BATCH_STAGES.format(recordings=recordings)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def copy_project_data(folder: Path, *, records: Sequence[str] = (), recordings: Path | None = None,
+                      catalog: bool = False) -> None:
+    """Copy into ``folder/raw``: the named example records, a recordings folder, the catalog."""
+    if records:
+        (folder / "raw" / "records").mkdir(parents=True, exist_ok=True)
+        for n in records:
+            shutil.copy(REPO / "raw" / "records" / n, folder / "raw" / "records" / n)
+    if recordings is not None:
+        shutil.copytree(recordings, folder / "raw" / "recordings")
+    if catalog:
+        shutil.copytree(REPO / "raw" / "catalog", folder / "raw" / "catalog")
+
+
+class SmallPipeline:
+    """The shared builder (fixture ``small_pipeline``): ``.write(...)`` a pipeline file,
+    ``.copy(...)`` the data a project needs (see :func:`write_small_pipeline`)."""
+
+    write = staticmethod(write_small_pipeline)
+    copy = staticmethod(copy_project_data)
+
+
+@pytest.fixture(scope="session")
+def small_pipeline() -> SmallPipeline:
+    return SmallPipeline()
 
 
 # CPU time per test (the machine is shared, so wall time alone misleads). Set TRACKACCEL_CPU_LOG

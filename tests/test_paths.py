@@ -15,34 +15,10 @@ from trackaccel.pipeline import run_pipeline
 REPO = Path(__file__).resolve().parents[1]
 RECORDS = ("R85_tone.txt", "R97Z.txt", "R115B.mat")
 
-PIPE = """
-[pipeline]
-name = "paths"
-root = "."
-output = "out"
-
-[[stages]]
-stage = "ingest"
-inputs = {inputs}
-
-[[stages]]
-stage = "calibrate"
-plot = false
-
-[[stages]]
-stage = "process"
-preset = "thesis"
-plots = false
-"""
-
-
-def _project(folder: Path, inputs: list[str]) -> Path:
-    (folder / "raw" / "records").mkdir(parents=True)
-    for name in RECORDS:
-        shutil.copy(REPO / "raw" / "records" / name, folder / "raw" / "records" / name)
-    p = folder / "paths.toml"
-    p.write_text(PIPE.format(inputs=json.dumps(inputs)))
-    return p
+def _project(small_pipeline, folder: Path, inputs: list[str]) -> Path:
+    """The example records copied into a project and the shared small pipeline's signal stages."""
+    small_pipeline.copy(folder, records=RECORDS)
+    return small_pipeline.write(folder / "paths.toml", name="paths", root=".", output="out", inputs=inputs)
 
 
 def _files_holding(out: Path, needle: str) -> list[str]:
@@ -55,9 +31,9 @@ def _source(parquet: Path) -> str:
     return json.loads(pq.read_schema(parquet).metadata[b"trackaccel"])["meta"]["source"]
 
 
-def test_a_pipeline_writes_no_absolute_path_of_its_project(tmp_path):
+def test_a_pipeline_writes_no_absolute_path_of_its_project(tmp_path, small_pipeline):
     project = tmp_path / "project"
-    p = _project(project, ["raw/records/*.txt", "raw/records/*.mat"])
+    p = _project(small_pipeline, project, ["raw/records/*.txt", "raw/records/*.mat"])
     r = run_pipeline(p, executor="serial")
     assert r.ok, [(s.id, s.status, s.message) for s in r.stages]
     out = project / "out"
@@ -71,7 +47,7 @@ def test_a_pipeline_writes_no_absolute_path_of_its_project(tmp_path):
     assert _source(out / "displacement" / "R115B.parquet") == "raw/records/R115B.mat"
 
 
-def test_a_record_from_outside_the_project_keeps_the_path_given(tmp_path):
+def test_a_record_from_outside_the_project_keeps_the_path_given(tmp_path, small_pipeline):
     # the .mat record lies outside the project: there is no relative name to give it, so its
     # absolute path is recorded (and is the only one in the outputs)
     project = tmp_path / "project"
@@ -79,7 +55,7 @@ def test_a_record_from_outside_the_project_keeps_the_path_given(tmp_path):
     outside.mkdir()
     mat = outside / "R115B.mat"
     shutil.copy(REPO / "raw" / "records" / "R115B.mat", mat)
-    p = _project(project, ["raw/records/*.txt", mat.as_posix()])
+    p = _project(small_pipeline, project, ["raw/records/*.txt", mat.as_posix()])
     r = run_pipeline(p, executor="serial")
     assert r.ok, [(s.id, s.status, s.message) for s in r.stages]
     out = project / "out"

@@ -34,7 +34,7 @@ CHROMIUM = next((p for p in ("/usr/bin/chromium", "/usr/bin/chromium-browser", s
 IMG_SRC = re.compile(r'<img\s[^>]*src="([^"]+)"')
 
 
-def _small_pipeline(root: Path) -> Path:
+def _small_pipeline(root: Path, small_pipeline) -> Path:
     """A small pipeline of the thesis's stages (no model fit: too slow for a unit test) over the
     example records and one synthetic recording; returns its output folder."""
     import numpy as np
@@ -52,40 +52,9 @@ def _small_pipeline(root: Path) -> Path:
     x += 2e-4 * np.random.default_rng(3).standard_normal(x.size)
     write_parquet(Record(x, 32000.0, "V", ChannelMeta(run=97, site=2)), rec_dir / "R97.parquet")
     out = root / "out"
-    spec = root / "small.toml"
-    spec.write_text(f"""
-[pipeline]
-name = "small"
-root = "{REPO.as_posix()}"
-output = "{out.as_posix()}"
-
-[[stages]]
-stage = "ingest"
-inputs = ["raw/records/R85_tone.txt", "raw/records/R97Z.txt"]
-
-[[stages]]
-stage = "calibrate"
-plot = false
-
-[[stages]]
-stage = "process"
-preset = "thesis"
-plots = false
-
-[[stages]]
-stage = "batch"
-recordings = "{rec_dir.as_posix()}"
-preset = "thesis"
-windows = ["B", "D"]
-
-[[stages]]
-stage = "damping"
-
-[[stages]]
-stage = "stats"
-source = "measured"
-plots = false
-""", encoding="utf-8")
+    spec = small_pipeline.write(root / "small.toml", root=REPO.as_posix(), output=out.as_posix(),
+                                 inputs=["raw/records/R85_tone.txt", "raw/records/R97Z.txt"],
+                                 recordings=rec_dir.as_posix())
     res = run_pipeline(spec, executor="serial")
     assert res.ok, [(s.id, s.reason) for s in res.stages]
     # a fit as `trackaccel fit --json` writes it (a file the user names: the fit stage runs the
@@ -98,8 +67,8 @@ plots = false
 
 
 @pytest.fixture(scope="module")
-def run_out(tmp_path_factory):
-    return _small_pipeline(tmp_path_factory.mktemp("run"))
+def run_out(tmp_path_factory, small_pipeline):
+    return _small_pipeline(tmp_path_factory.mktemp("run"), small_pipeline)
 
 
 @pytest.fixture(scope="module")

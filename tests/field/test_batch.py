@@ -525,42 +525,21 @@ def test_bad_executor_spec_writes_nothing(recordings, tmp_path):
 # ----------------------------------------------------------------------------------------------
 # the same through a pipeline: tamper with a partition and a stage output, rerun, both rebuilt
 # ----------------------------------------------------------------------------------------------
-_PIPE = """[pipeline]
-name = "small"
-root = "."
-output = "reports"
-
-[[stages]]
-stage = "batch"
-recordings = "raw/recordings"
-preset = "thesis"
-windows = ["B", "D"]
-
-[[stages]]
-stage = "damping"
-
-[[stages]]
-stage = "stats"
-source = "measured"
-plots = false
-"""
+@pytest.fixture
+def project(recordings, small_pipeline):
+    """A small project builder: the synthetic recordings, the catalog, a pipeline file of the
+    batch (windows B and D), damping and statistics stages (conftest's shared small pipeline)."""
+    def make(where: Path) -> Path:
+        small_pipeline.copy(where, recordings=recordings[0], catalog=True)
+        return small_pipeline.write(where / "pipelines" / "small.toml", root="..", output="reports",
+                                    recordings="raw/recordings")
+    return make
 
 
-def _project(recordings, where: Path) -> Path:
-    """A small project: the synthetic recordings, the catalog, a pipeline file."""
-    rec_dir, _ = recordings
-    shutil.copytree(rec_dir, where / "raw" / "recordings")
-    shutil.copytree(Path(__file__).resolve().parents[2] / "raw" / "catalog", where / "raw" / "catalog")
-    (where / "pipelines").mkdir()
-    p = where / "pipelines" / "small.toml"
-    p.write_text(_PIPE.replace('root = "."', 'root = ".."'))
-    return p
-
-
-def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(recordings, tmp_path):
+def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(project, tmp_path):
     from trackaccel.pipeline import run_pipeline
 
-    p = _project(recordings, tmp_path)
+    p = project(tmp_path)
     out = tmp_path / "reports"
     r1 = run_pipeline(p, executor="serial")
     assert r1.ok and r1.stage("batch").values["processed"] == 2
@@ -586,7 +565,7 @@ def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(rec
     assert run_pipeline(p, executor="serial").status("batch") == "cached"
 
 
-def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_path):
+def test_two_copies_of_a_project_give_byte_identical_outputs(project, tmp_path):
     """Paths are recorded relative to the project: nothing of the checkout's location leaks."""
     from trackaccel.pipeline import run_pipeline
 
@@ -594,7 +573,7 @@ def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_pat
     for name in ("a", "b-elsewhere"):
         where = tmp_path / name / "clone"
         where.mkdir(parents=True)
-        p = _project(recordings, where)
+        p = project(where)
         r = run_pipeline(p, executor="serial")
         assert r.ok
         runs[name] = (where, r)
@@ -609,7 +588,7 @@ def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_pat
 
 
 @pytest.mark.slow
-def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(recordings, tmp_path):
+def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(project, tmp_path):
     """SIGKILL a pipeline run after its first partition is written (no clean-up runs), rerun:
     the finished run is reused, the rest completed, and every output equals an unkilled run's."""
     import os
@@ -623,9 +602,9 @@ def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(recordings,
     ref_dir, dead_dir = tmp_path / "ref", tmp_path / "killed"
     ref_dir.mkdir()
     dead_dir.mkdir()
-    ref = run_pipeline(_project(recordings, ref_dir), executor="serial")
+    ref = run_pipeline(project(ref_dir), executor="serial")
     assert ref.ok
-    p = _project(recordings, dead_dir)
+    p = project(dead_dir)
     src = str(Path(trackaccel.__file__).resolve().parents[1])  # the src folder of this checkout
     code = f"from trackaccel.pipeline import run_pipeline; run_pipeline({str(p)!r}, executor='serial')"
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": src})
