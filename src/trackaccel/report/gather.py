@@ -132,14 +132,14 @@ def stage_calibrations(files: tuple[Path, ...], catalog: Any, site: int) -> list
         if run is None:
             raise InputError(f, f"cannot tell the run of the tone {d.get('source')!r} (expected R<run>...)")
         try:
-            info = catalog.run(run)
+            info = catalog.run_info(run)
         except TrackaccelError:
             raise InputError(f, f"run {run} of the tone is not in the catalog's log") from None
-        if int(info["site"]) != site:
+        if info.site != site:
             continue
         params = dict(d.get("parameters") or {})
         out.append(ToneCalibration(
-            test=int(info["test"]), run=run, date=str(info["date"]), channel=None,
+            test=info.test, run=run, date=str(info.date), channel=None,
             factor=float(d["calibration_factor"]), positive_peak_v=float(d["positive_peak_v"]),
             negative_peak_v=float(d["negative_peak_v"]),
             accelerometer_factor=_float_or_none(params.get("accelerometer_factor")),
@@ -206,11 +206,11 @@ def process_runs(table: Path, displacement: Path | None, catalog: Any, site: int
             notes.append(f"{display_path(table)}: record {r['record']}: no run (in the table or the name)")
             continue
         try:
-            info = catalog.run(int(run))
+            info = catalog.run_info(int(run))
         except TrackaccelError:
             notes.append(f"{display_path(table)}: record {r['record']} of run {run}: run not in the catalog's log")
             continue
-        if int(r.get("site") or info["site"]) != site:
+        if int(r.get("site") or info.site) != site:
             continue
         t = d = None
         letter, truth, synthetic, vehicles = None, None, False, str(r.get("vehicle") or "")
@@ -227,19 +227,19 @@ def process_runs(table: Path, displacement: Path | None, catalog: Any, site: int
                          f"{display_path(rec_path) if rec_path else '(no displacement folder given)'}: not plotted")
         if letter:
             try:
-                w = catalog.windows_for_run(int(run)).filter(pl.col("letter") == letter)
-                vehicles = str(w["vehicles"][0]) if w.height else vehicles
+                w = [x for x in catalog.run_windows(int(run)) if x.letter == letter]
+                vehicles = w[0].vehicles if w else vehicles
             except TrackaccelError:
                 pass
         ch = r.get("channel")
-        position = str((info.get(f"channel{ch}_position") if ch in (15, 16) else None) or r.get("position") or "")
+        position = str((getattr(info, f"channel{ch}_position") if ch in (15, 16) else None) or r.get("position") or "")
         try:
             params = json.loads(r.get("parameters") or "{}")
         except ValueError:
             params = {}
         out.append(RunResult(
             run=int(run), window=letter, vehicles=vehicles, speed_kmh=_float_or_none(r.get("speed_kmh"))
-            if r.get("speed_kmh") is not None else info.get("speed_kmh"),
+            if r.get("speed_kmh") is not None else info.speed_kmh,
             channel=ch, position=position, peak_down_mm=float(r["peak_down_mm"]), peak_up_mm=float(r["peak_up_mm"]),
             peak_displacement_mm=float(r["peak_displacement_mm"]),
             calibration_factor=_float_or_none(r.get("calibration_factor")),
@@ -274,7 +274,7 @@ def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int) -> tuple[
                          "its windows are not plotted")
         traced: set[str] = set()
         for r in df.iter_rows(named=True):
-            info = catalog.run(int(r["run"]))
+            info = catalog.run_info(int(r["run"]))
             try:
                 params = json.loads(r.get("params_json") or "{}")
             except ValueError:
@@ -287,7 +287,7 @@ def batch_runs(batch: str | os.PathLike[str], catalog: Any, site: int) -> tuple[
             lo, hi = r.get("peak_low_mm"), r.get("peak_high_mm")
             out.append(RunResult(
                 run=int(r["run"]), window=w, vehicles=str(r.get("vehicle") or r.get("vehicles") or ""),
-                speed_kmh=r.get("speed_kmh"), channel=16, position=str(info.get("channel16_position") or ""),
+                speed_kmh=r.get("speed_kmh"), channel=16, position=str(info.channel16_position or ""),
                 peak_down_mm=float(r["peak_down_mm"]), peak_up_mm=float(r["peak_up_mm"]),
                 peak_displacement_mm=float(r["peak_displacement_mm"]),
                 calibration_factor=_float_or_none(r.get("calibration_factor")),
