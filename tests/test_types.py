@@ -49,9 +49,14 @@ CHECKED = (
     "trackaccel.catalog",
     "trackaccel.pipeline.params",
     "trackaccel.pipeline.spec",
+    "trackaccel.bogie_plan",
+    "trackaccel.batch",
+    "trackaccel.stats",
+    "trackaccel.fit",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
-PACKAGES = {"trackaccel.io", "trackaccel.signal"}
+PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch", "trackaccel.settlement",
+            "trackaccel.stats", "trackaccel.fit"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
+import trackaccel
 from trackaccel import batch as B
 from trackaccel.catalog import load_catalog
 from trackaccel.provenance import file_sha256
@@ -205,8 +206,8 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     res = _batch(rec, tmp_path / "out")
     assert res.processed == 1 and len(res.failed) == 1
     f = res.failed[0]
-    assert Path(f["file"]).name == "R96.parquet"
-    assert "R96.parquet" in f["error"] and "\n" not in f["error"]
+    assert Path(f.item).name == "R96.parquet"
+    assert "R96.parquet" in f.reason and "\n" not in f.reason
     assert sorted(p.relative_to(tmp_path / "out").as_posix() for p in (tmp_path / "out").rglob("*.parquet")) == [
         "site=4/run=120/part.parquet"]
 
@@ -219,7 +220,7 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     (rec3 / "R96.truth.parquet").unlink()  # (a truth of another length would fail the run)
     (rec3 / "R112_tone.parquet").unlink()
     res = _batch(rec3, tmp_path / "out3")
-    errors = {Path(f["file"]).name: f["error"] for f in res.failed}
+    errors = {Path(f.item).name: f.reason for f in res.failed}
     assert set(errors) == {"R96.parquet", "R120.parquet"}
     assert "window D" in errors["R96.parquet"] and "outside the record" in errors["R96.parquet"]
     assert "no calibration tone for test 3" in errors["R120.parquet"] and "R112_tone" in errors["R120.parquet"]
@@ -230,7 +231,7 @@ def test_bad_files_are_reported_and_the_rest_processed(recordings, tmp_path):
     # a rerun reuses run 96 and still reports its bad window
     again = _batch(rec3, tmp_path / "out3")
     assert (again.processed, again.skipped) == (0, 1)
-    assert any("window D" in f["error"] and "outside the record" in f["error"] for f in again.failed)
+    assert any("window D" in f.reason and "outside the record" in f.reason for f in again.failed)
 
 
 def test_kill_leaves_only_complete_partitions_and_resume_completes(recordings, tmp_path, monkeypatch):
@@ -341,17 +342,16 @@ def test_bogie_times_agree_with_the_synthetic_placement():
         plan = plan_run(cat, run)
         placed = {(b.owner, b.which): b.t_centre_s for b in plan.bogies}
         owners = B._consist_info(cat, cat.test_for_run(run))
-        for w in cat.windows_for_run(run).to_dicts():
-            vs = w["vehicles"].split("|")
-            if w["kind"] not in ("lead", "trail", "pair"):
+        for w in cat.run_windows(run):
+            if w.kind not in ("lead", "trail", "pair"):
                 continue
-            which = ["trail", "lead"] if w["kind"] == "pair" else [w["kind"]]
-            got = B.bogie_times(w, vs, owners, plan.speed_kmh)
-            for o, role, t in zip(vs, which, got, strict=True):
-                if "(" in o:  # AQYY 18's articulated bogies are placed by their own windows
+            which = ["trail", "lead"] if w.kind == "pair" else [w.kind]
+            got = B.bogie_times(w, owners, plan.speed_kmh)
+            for part, role, t in zip(w.parts, which, got, strict=True):
+                if part.articulated is not None:  # AQYY 18's articulated bogies are placed by their own windows
                     continue
                 # 1 sample at 32 kHz: both compute centre -/+ half the bogie centres over the speed
-                assert w["start_s"] + t == pytest.approx(placed[(o, role)], abs=1 / FS), (run, w["letter"], o)
+                assert w.start_s + t == pytest.approx(placed[(part.label, role)], abs=1 / FS), (run, w.letter, part)
 
 
 def test_results_folder_mirrors_the_recordings(recordings, tmp_path):
@@ -525,42 +525,21 @@ def test_bad_executor_spec_writes_nothing(recordings, tmp_path):
 # ----------------------------------------------------------------------------------------------
 # the same through a pipeline: tamper with a partition and a stage output, rerun, both rebuilt
 # ----------------------------------------------------------------------------------------------
-_PIPE = """[pipeline]
-name = "small"
-root = "."
-output = "reports"
-
-[[stages]]
-stage = "batch"
-recordings = "raw/recordings"
-preset = "thesis"
-windows = ["B", "D"]
-
-[[stages]]
-stage = "damping"
-
-[[stages]]
-stage = "stats"
-source = "measured"
-plots = false
-"""
+@pytest.fixture
+def project(recordings, small_pipeline):
+    """A small project builder: the synthetic recordings, the catalog, a pipeline file of the
+    batch (windows B and D), damping and statistics stages (conftest's shared small pipeline)."""
+    def make(where: Path) -> Path:
+        small_pipeline.copy(where, recordings=recordings[0], catalog=True)
+        return small_pipeline.write(where / "pipelines" / "small.toml", root="..", output="reports",
+                                    recordings="raw/recordings")
+    return make
 
 
-def _project(recordings, where: Path) -> Path:
-    """A small project: the synthetic recordings, the catalog, a pipeline file."""
-    rec_dir, _ = recordings
-    shutil.copytree(rec_dir, where / "raw" / "recordings")
-    shutil.copytree(Path(__file__).resolve().parents[2] / "raw" / "catalog", where / "raw" / "catalog")
-    (where / "pipelines").mkdir()
-    p = where / "pipelines" / "small.toml"
-    p.write_text(_PIPE.replace('root = "."', 'root = ".."'))
-    return p
-
-
-def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(recordings, tmp_path):
+def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(project, tmp_path):
     from trackaccel.pipeline import run_pipeline
 
-    p = _project(recordings, tmp_path)
+    p = project(tmp_path)
     out = tmp_path / "reports"
     r1 = run_pipeline(p, executor="serial")
     assert r1.ok and r1.stage("batch").values["processed"] == 2
@@ -586,7 +565,7 @@ def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(rec
     assert run_pipeline(p, executor="serial").status("batch") == "cached"
 
 
-def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_path):
+def test_two_copies_of_a_project_give_byte_identical_outputs(project, tmp_path):
     """Paths are recorded relative to the project: nothing of the checkout's location leaks."""
     from trackaccel.pipeline import run_pipeline
 
@@ -594,7 +573,7 @@ def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_pat
     for name in ("a", "b-elsewhere"):
         where = tmp_path / name / "clone"
         where.mkdir(parents=True)
-        p = _project(recordings, where)
+        p = project(where)
         r = run_pipeline(p, executor="serial")
         assert r.ok
         runs[name] = (where, r)
@@ -609,7 +588,7 @@ def test_two_copies_of_a_project_give_byte_identical_outputs(recordings, tmp_pat
 
 
 @pytest.mark.slow
-def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(recordings, tmp_path):
+def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(project, tmp_path):
     """SIGKILL a pipeline run after its first partition is written (no clean-up runs), rerun:
     the finished run is reused, the rest completed, and every output equals an unkilled run's."""
     import os
@@ -623,10 +602,10 @@ def test_pipeline_killed_mid_batch_resumes_to_byte_identical_outputs(recordings,
     ref_dir, dead_dir = tmp_path / "ref", tmp_path / "killed"
     ref_dir.mkdir()
     dead_dir.mkdir()
-    ref = run_pipeline(_project(recordings, ref_dir), executor="serial")
+    ref = run_pipeline(project(ref_dir), executor="serial")
     assert ref.ok
-    p = _project(recordings, dead_dir)
-    src = str(Path(B.__file__).resolve().parents[1])
+    p = project(dead_dir)
+    src = str(Path(trackaccel.__file__).resolve().parents[1])  # the src folder of this checkout
     code = f"from trackaccel.pipeline import run_pipeline; run_pipeline({str(p)!r}, executor='serial')"
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": src})
     first = dead_dir / "reports" / "batch" / "site=2" / "run=96" / B.RECEIPT

@@ -10,7 +10,7 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from trackaccel.errors import InputError, TrackaccelError
+from trackaccel.errors import Failure, InputError, TrackaccelError
 from trackaccel.fsutil import atomic_path
 from trackaccel.jsonable import to_jsonable
 from trackaccel.pipeline.stages import StageContext
@@ -71,10 +71,10 @@ def per_site(
     sites: Iterable[int],
     one: Callable[[int], tuple[Sequence[str | Path], dict[str, Any]]],
     none_done: str,
-) -> tuple[list[Path], dict[str, Any], list[dict[str, Any]]]:
+) -> tuple[list[Path], dict[str, Any], list[Failure]]:
     """Run ``one(site)`` for each site (ascending, once each): it returns the files it wrote and
     the site's entry in the stage's values, or raises a :class:`TrackaccelError`, which makes the
-    site a failure (``{"item": "site N", "reason": str(err)}``) and the stage go on with the rest.
+    site a failure (``Failure("site N", str(err))``) and the stage go on with the rest.
 
     Returns
     -------
@@ -88,12 +88,12 @@ def per_site(
     """
     files: list[Path] = []
     done: dict[str, Any] = {}
-    failures: list[dict[str, Any]] = []
+    failures: list[Failure] = []
     for site in sorted(set(sites)):
         try:
             written, entry = one(site)
         except TrackaccelError as err:
-            failures.append({"item": f"site {site}", "reason": str(err)})
+            failures.append(Failure(f"site {site}", str(err)))
             continue
         files += [Path(p) for p in written]
         done[str(site)] = entry
