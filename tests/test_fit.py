@@ -306,6 +306,7 @@ def test_cli_fit_no_match_is_one_line_exit_2(tmp_path):
     assert len(err.splitlines()) == 1 and "no ballast stiffness" in err and "Traceback" not in r.output
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_fit_toml_runs_in_trackaccel_simulate(synthetic_fit, tmp_path):
     from trackaccel.cli import main
 

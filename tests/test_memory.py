@@ -105,6 +105,7 @@ def test_lean_route_gives_the_whole_array_route(preset, monkeypatch):
         assert err <= 1e-12 * np.max(np.abs(ref))
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 @pytest.mark.parametrize("preset", ["fft-5hz", "thesis"])
 def test_a_long_record_needs_no_second_full_length_buffer(preset):
     # 3 M samples, padded to 2^22 (32 MB): numpy's route holds the padded input, its spectrum

@@ -79,6 +79,7 @@ def site2(run_out, tmp_path_factory):
     return rep, kw, out
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_files_and_index(site2):
     rep, _, out = site2
     assert rep.html == out / "site-2" / "index.html" and rep.html.is_file()
@@ -89,6 +90,7 @@ def test_files_and_index(site2):
     assert not list(out.rglob("*.part"))
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_html_is_self_contained(site2):
     from PIL import Image as PILImage
 
@@ -107,6 +109,7 @@ def test_html_is_self_contained(site2):
         assert im.size[0] > 100 and im.size[1] > 100
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_report_content_and_units(site2, run_out):
     rep, kw, _ = site2
     html = rep.html.read_text(encoding="utf-8")
@@ -153,6 +156,7 @@ def test_thesis_calibration_verdicts():
     assert "1914.8" in c3[0].reasons[0]
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_pdf_has_expected_pages(site2):
     pypdf = pytest.importorskip("pypdf")
     rep, _, _ = site2
@@ -203,6 +207,7 @@ window.addEventListener('load', function () {
 </script>"""
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 @pytest.mark.browser
 def test_page_loads_in_headless_chromium(site2, tmp_path):
     if CHROMIUM is None:
@@ -293,6 +298,7 @@ def test_optional_later_stages_slot_in(tmp_path):
     assert "Energy and settlement" in html and "settlement [mm]" in html and "23.8" in html
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_bad_or_missing_outputs_are_named(tmp_path, run_out):
     from trackaccel.errors import InputError
 
@@ -342,6 +348,7 @@ def test_cli_report_json_and_errors(tmp_path):
     assert r.exit_code == 0 and "Examples" in r.output and "--site" in r.output
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_site1_damping_shows_the_thesis_cells(tmp_path, run_out):
     import math
 
@@ -356,6 +363,7 @@ def test_site1_damping_shows_the_thesis_cells(tmp_path, run_out):
     assert "damping ratio 8.8 % of critical (standard)" in html
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_report_from_a_batch_folder(tmp_path, run_out):
     """A `trackaccel batch` folder alone: the report shows its rows, its day factor and the window
     traces it wrote (_traces.arrow), each trace the curve whose peak the table reports."""
@@ -419,6 +427,7 @@ def _cells(section, caption_start):
     return [dict(zip(table.columns, row, strict=True)) for row in table.rows]
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_report_shows_the_numbers_of_its_run(site2, run_out, tmp_path):
     """Every number of the report is its run's: compared cell by cell (exact: read, not recomputed)."""
     from trackaccel.report import sections as sec
@@ -469,6 +478,7 @@ def test_report_shows_the_numbers_of_its_run(site2, run_out, tmp_path):
         assert fmt(v, 5) in html, v  # tables show 5 significant digits
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_changing_a_stage_output_changes_the_report(run_out, tmp_path):
     """Edit one number in each stage output: the report follows (it reads, it does not recompute)."""
     from trackaccel.report import sections as sec
@@ -506,6 +516,7 @@ def test_changing_a_stage_output_changes_the_report(run_out, tmp_path):
     assert {round(r[8], 6) for r in sec.damping_section(kw1["damping"]).tables[0].rows} == {31.41}
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_cli_reads_a_pipeline_folder_or_named_outputs(run_out, tmp_path):
     from trackaccel.report.document import fmt
 

@@ -300,6 +300,7 @@ def test_unknown_method_and_missing_folder_are_one_line_errors(recordings, tmp_p
         _batch(tmp_path / "missing", tmp_path / "o")
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_cli_json(recordings, tmp_path):
     from trackaccel.cli import main
     from trackaccel.estimate.methods import resolve_params
@@ -536,6 +537,7 @@ def project(recordings, small_pipeline):
     return make
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(project, tmp_path):
     from trackaccel.pipeline import run_pipeline
 
@@ -565,6 +567,7 @@ def test_pipeline_detects_and_rebuilds_a_tampered_partition_and_stage_output(pro
     assert run_pipeline(p, executor="serial").status("batch") == "cached"
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_two_copies_of_a_project_give_byte_identical_outputs(project, tmp_path):
     """Paths are recorded relative to the project: nothing of the checkout's location leaks."""
     from trackaccel.pipeline import run_pipeline

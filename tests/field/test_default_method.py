@@ -138,6 +138,7 @@ def _check_thesis_loss(batches):
     assert e_thesis > 10 * e_default, (e_thesis, e_default)
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_process_cli_on_a_committed_recording(tmp_path):
     """``trackaccel process``: model fit from the record's run, ``--run``, and the context-free
     fallback with its caveat (stderr, one line; JSON).

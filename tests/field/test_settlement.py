@@ -283,6 +283,7 @@ def test_survey_regression_through_the_study(small_sweep, small_traffic, tmp_pat
     plt.close(fig)
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_dask_local_cluster_gives_the_local_pool_numbers(small_traffic):
     from trackaccel.executor import get_executor
 
@@ -299,6 +300,7 @@ def test_dask_local_cluster_gives_the_local_pool_numbers(small_traffic):
         np.testing.assert_array_equal(a.energy_perfect_j, b.energy_perfect_j)
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_cli_settlement_json_and_figures(small_traffic, tmp_path):
     import json
 

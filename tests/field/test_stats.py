@@ -350,6 +350,7 @@ def test_cli_per_site_model_gives_the_old_numbers(cat):
         assert r["df_resid"] == reg.dof == r["n"] - 2 and r["pooling_p"] is None
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_cli_filters_and_outputs(tmp_path):
     out = tmp_path / "s.parquet"
     res = CliRunner().invoke(main, ["stats", "--catalog", str(CATALOG), "--site", "3", "--vehicle", "4228",
@@ -657,6 +658,7 @@ def test_pooling_check_and_residual_figures(cat):
                                atol=1e-12)
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_report_section_states_the_pooling(cat):
     sec = stats_section(4, site_stats(cat, 4))
     assert "pooled linear model" in sec.paragraphs[0] and "F(10, 45)" in sec.paragraphs[0]

@@ -249,7 +249,7 @@ def test_bad_item_is_reported_and_batch_goes_on(toy):
     assert r.to_dict()["failures"][0]["stage"] == "read"
 
 
-@pytest.mark.parametrize("executor", ["local", "dask-local"])
+@pytest.mark.parametrize("executor", ["local", pytest.param("dask-local", marks=pytest.mark.slow)])
 def test_same_outputs_whichever_executor(toy, executor):
     root, write, reg = toy
     for i in range(6):
@@ -417,6 +417,7 @@ def test_thesis_damping_reproduces_table_4_5_4_6(tmp_path):
     assert (df["damping_percent_of_critical"] < 10).all()
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_quick_pipeline_command_numbers_and_cache(tmp_path):
     """``trackaccel run quick.toml --json``, then cached; ingest -> calibrate -> process gives
     exactly the library's numbers, and the tone factor reproduces Table 4.2 (run 85) within the
@@ -563,6 +564,7 @@ def test_two_stages_writing_the_same_file_is_an_error(toy):
     assert "wrote out/count.txt, which stage 'count' wrote before it" in r.stage("count-again").reason
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_fit_settlement_report_chain_matches_library(tmp_path):
     """fit -> settlement -> report for one site, kept small (one vehicle, coarse tolerance, two
     traffic cells): the stage results are the library's, the settlement uses the fitted TOML,

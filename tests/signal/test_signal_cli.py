@@ -81,6 +81,7 @@ def test_process_json_contract(files):
     assert inp["path"].endswith("run.txt") and len(inp["sha256"]) == 64
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_process_options_and_outputs(files):
     cal = files / "cal2.json"
     assert run("calibrate", files / "tone.txt", "--out", cal).exit_code == 0

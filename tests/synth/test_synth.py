@@ -180,6 +180,7 @@ def test_windows_line_up_with_placed_bogies():
                 assert any(w["start_s"] <= t <= w["end_s"] for t in ts), (run, w["letter"], o, ts)
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_written_run_reads_back_with_truth(tmp_path):
     from trackaccel.catalog import load_catalog
     from trackaccel.io import read
