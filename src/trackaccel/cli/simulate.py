@@ -93,9 +93,7 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
       trackaccel simulate --vehicle aqmh4228 --speed 110 --defect mydip.csv --out run.parquet
       trackaccel simulate --vehicle aqmh4228 --speed 110 --defect site1 --method reference
     """
-    from trackaccel.io.simulation import write_simulation  # deferred: see the note at the top
-    from trackaccel.model.simulate import simulate as run
-    from trackaccel.plots.model import plot_simulation
+    from trackaccel.model.simulate import simulate as run  # deferred: see the note at the top
 
     if method not in ("default", "reference"):
         raise ParameterError(f"--method: must be 'default' or 'reference', got {method!r}")
@@ -104,8 +102,14 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
     params = build_params(vehicle, speed, kb, defect, direction, params_file, sleeper_inertia)
     res = run(params, method=method, dt=dt, progress=method == "reference", scheme=scheme)
     if out_path:
+        # deferred on purpose: pyarrow costs ~1 s of the process and only --out needs it
+        from trackaccel.io.simulation import write_simulation
+
         write_simulation(res, out_path)
     if plot_path:
+        # deferred on purpose: matplotlib costs ~2 s of the process and only --plot needs it
+        from trackaccel.plots.model import plot_simulation
+
         fig = plot_simulation(res)
         suffix = Path(plot_path).suffix or ".png"
         with atomic_path(plot_path) as tmp:

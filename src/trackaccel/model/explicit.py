@@ -8,7 +8,7 @@ Int. J. Numer. Meth. Engng 39, 4199-4214, the usual scheme of vehicle-track dyna
     a_{n+1} = M^-1 (F0 - K u_{n+1} - C v_{n+1} - B(x_{n+1})^T F(alpha_{n+1}))
 
 with ``psi = phi = 1/2`` (``psi = phi = 0`` on the first step). ``M`` is diagonal, so a step is
-one banded matrix-vector product with ``K`` and a sparse one with ``C``: no solve, no iteration,
+one sparse matrix-vector product with ``K`` and one with ``C``: no solve, no iteration,
 the Hertz forces are evaluated explicitly. It is conditionally stable: :func:`omega_max` estimates
 the highest natural frequency (contact springs included) and :func:`run_zhai` refuses a step
 above ``STABILITY_FRACTION / omega_max``.
@@ -105,31 +105,45 @@ def explicit_step(prob: Problem, wmax: float | None = None) -> float:
     return min(STEP_FRACTION / w, STEP_TRAVEL / prob.speed)
 
 
-def _row_band(A, bw: int) -> np.ndarray:
-    """Row-wise band storage ``Ar[i, m] = A[i, i - bw + m]`` (``m = 0 .. 2 bw``), zero outside.
+def _split_offdiag(A) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``A``'s diagonal and its upper off-diagonal pairs ``(i, j, A[i, j])``, ``i < j``, in order
+    of ``j - i`` then ``i`` (the kernel applies ``A[i, j] = A[j, i]`` to both rows).
 
-    With the state held in arrays padded by ``bw`` zeros at both ends, a row's product is a
-    fixed-length contiguous loop the compiler vectorises (no index arrays, no branch).
+    The order matters: consecutive updates then touch different rows, so they do not wait on each
+    other through memory (in row order they did: 2.0 vs ~5 us per step, docs/model.md, "Cost of a
+    step"). ``A`` must be symmetric (the track's and the vehicle's ``K`` and ``C`` are).
     """
     A = A.tocoo()
-    n = A.shape[0]
-    Ar = np.zeros((n, 2 * bw + 1))
-    np.add.at(Ar, (A.row, A.col - A.row + bw), A.data)
-    return Ar
+    if A.nnz and abs(A - A.T).max() > 1e-12 * abs(A).max():
+        raise ModelError("the explicit kernel needs symmetric K and C")
+    keep = (A.col > A.row) & (A.data != 0.0)
+    i, j, x = A.row[keep].astype(np.int64), A.col[keep].astype(np.int64), A.data[keep].astype(float)
+    o = np.lexsort((i, j - i))
+    return A.diagonal().astype(float), i[o], j[o], x[o]
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _pair_matvec(d, pi, pj, px, x, out):
+    """``out = A x`` for symmetric ``A`` given as its diagonal ``d`` and upper pairs (_split_offdiag)."""
+    for i in range(x.shape[0]):
+        out[i] = d[i] * x[i]
+    for q in range(px.shape[0]):
+        out[pi[q]] += px[q] * x[pj[q]]
+    for q in range(px.shape[0]):
+        out[pj[q]] += px[q] * x[pi[q]]
 
 
 @njit(cache=True, fastmath=True)
-def _zhai_kernel(nsteps, dt, up, vp, a, mdiag, Kr, Cr, F0, rail_w, rail_t, nst, spacing,
-                 wheel_dofs, wheel_rail, wheel_off, x0, V, dxs, dzs, doff, Ch, U, Vs, Fc, Al, Sl,
-                 store_every, seats, cb_seat, Eb, seat_min, Dc, Wc, psi, phi):
-    # ``up``/``vp``: displacement/velocity padded with ``bw`` zeros at both ends (see _row_band)
-    bw = (Kr.shape[1] - 1) // 2
+def _zhai_kernel(nsteps, dt, u, v, a, minv, Kd, ki, kj, kx, Cd, ci, cj, cx, F0, rail_w, rail_t, nst,
+                 spacing, wheel_dofs, wheel_rail, wheel_off, x0, V, dxs, dzs, doff, Ch, U, Vs, Fc, Al,
+                 Sl, store_every, seats, cb_seat, Eb, seat_min, Dc, Wc, psi, phi):
+    # ``K u`` and ``C v``: diagonal (vectorised) plus the symmetric off-diagonal pairs (see
+    # _split_offdiag); ``minv`` = 1 / diag(M)
     n = a.shape[0]
-    u = up[bw:bw + n]
-    v = vp[bw:bw + n]
     a_prev = a.copy()
     u_old = np.empty(n)
     res = np.empty(n)
+    cv = np.empty(n)
     dofs = np.empty((4, 5), np.int64)
     wts = np.empty((4, 5))
     dws = np.empty((4, 5))
@@ -143,21 +157,20 @@ def _zhai_kernel(nsteps, dt, up, vp, a, mdiag, Kr, Cr, F0, rail_w, rail_t, nst, 
     r = np.empty(4)
     pr = np.empty(4)
     rs = np.empty(4)
+    cur = np.zeros(4, np.int64)
     dt2 = dt * dt
     C15 = Ch ** 1.5
     vseat = np.empty(seats.shape[0])
     _seat_start(seats, u, v, vseat, seat_min)
     # rows at t = 0 (dws and rs are scratch here: every step rewrites them)
     _contact_rows(x0, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
-                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs)
+                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs, cur)
     for j in range(4):
         pF[j] = Fc[0, j]
+    _pair_matvec(Cd, ci, cj, cx, v, cv)
     p_diss = 0.0
     for i in range(n):
-        sc = 0.0
-        for m in range(2 * bw + 1):
-            sc += Cr[i, m] * vp[i + m]
-        p_diss += v[i] * sc
+        p_diss += v[i] * cv[i]
     D = 0.0
     W = 0.0
     kst = 0
@@ -175,7 +188,7 @@ def _zhai_kernel(nsteps, dt, up, vp, a, mdiag, Kr, Cr, F0, rail_w, rail_t, nst, 
             v[i] = v[i] + cv_a * a[i] - cv_p * a_prev[i]
         # contact at t_{n+1}
         _contact_rows(x0 + V * t, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing,
-                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs)
+                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs, cur)
         for j in range(4):
             al = 0.0
             for k in range(4):
@@ -188,16 +201,13 @@ def _zhai_kernel(nsteps, dt, up, vp, a, mdiag, Kr, Cr, F0, rail_w, rail_t, nst, 
                 F[j] = al * math.sqrt(al) / C15
             else:
                 F[j] = 0.0
-        # F0 - K u - C v and the damping power v . C v in one pass over the bands
+        # F0 - K u - C v and the damping power v . C v
+        _pair_matvec(Kd, ki, kj, kx, u, res)
+        _pair_matvec(Cd, ci, cj, cx, v, cv)
         pd = 0.0
         for i in range(n):
-            sk = 0.0
-            sc = 0.0
-            for m in range(2 * bw + 1):
-                sk += Kr[i, m] * up[i + m]
-                sc += Cr[i, m] * vp[i + m]
-            res[i] = F0[i] - sk - sc
-            pd += v[i] * sc
+            res[i] = F0[i] - res[i] - cv[i]
+            pd += v[i] * cv[i]
         for j in range(4):
             for k in range(5):
                 d = dofs[j, k]
@@ -205,7 +215,7 @@ def _zhai_kernel(nsteps, dt, up, vp, a, mdiag, Kr, Cr, F0, rail_w, rail_t, nst, 
                     res[d] -= F[j] * wts[j, k]
         for i in range(n):
             a_prev[i] = a[i]
-            a[i] = res[i] / mdiag[i]
+            a[i] = res[i] * minv[i]
         D += 0.5 * dt * (p_diss + pd)
         p_diss = pd
         # discrete work of the moving contact (as the Newmark kernel)
@@ -254,14 +264,9 @@ def run_zhai(prob: Problem, dt: float | None = None, *, store_every: int = 1, ps
     u, Fst = static_equilibrium(prob, 0.0)
     v = quasi_static_velocity(prob, u)
     a, b = _step_buffers(prob, nsteps, store_every, u, v, Fst)
-    bw = prob.bw
-    up = np.zeros(prob.ndof + 2 * bw)
-    up[bw:bw + prob.ndof] = u
-    vp = np.zeros(prob.ndof + 2 * bw)
-    vp[bw:bw + prob.ndof] = v
     done = _zhai_kernel(
-        nsteps, dt, up, vp, a, prob.mdiag, _row_band(prob.K, bw), _row_band(prob.C, bw), prob.F0,
-        prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64), prob.wheel_rail,
+        nsteps, dt, u.copy(), v.copy(), a, 1.0 / prob.mdiag, *_split_offdiag(prob.K), *_split_offdiag(prob.C),
+        prob.F0, prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64), prob.wheel_rail,
         prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff, prob.Ch, b.U, b.V, b.F,
         b.alpha, b.slope, int(store_every), b.seats, b.cb_seat, b.Eb, b.seat_min, b.D, b.W,
         float(psi), float(phi),

@@ -316,20 +316,28 @@ def _csr_matvec(indptr, indices, data, x, out):
         out[i] = s
 
 
-@njit(cache=True, fastmath=True)
-def _interp_slope(xs, zs, lo, hi, x):
-    """Linear interpolation (zero outside) and its slope on one rail's table."""
+@njit(cache=True, fastmath=True, inline="always")
+def _interp_slope_walk(xs, zs, lo, hi, x, cur, j):
+    """Linear interpolation (zero outside) and its slope on one rail's table ``xs[lo:hi]``,
+    ``zs[lo:hi]``, at ``x``. ``cur[j]`` holds the table index of wheel ``j`` at the previous
+    call and the search walks from there (a wheel moves less than one table interval per step,
+    so this replaces a binary search's unpredictable branches by one or two compares; measured
+    about 1 us per step less, docs/model.md). It finds the interval ``xs[a] <= x < xs[a + 1]``,
+    the one a binary search finds.
+    """
     if x <= xs[lo] or x >= xs[hi - 1]:
         return 0.0, 0.0
-    # binary search
-    a = lo
-    b = hi - 1
-    while b - a > 1:
-        m = (a + b) // 2
-        if xs[m] <= x:
-            a = m
-        else:
-            b = m
+    a = cur[j]
+    if a < lo:
+        a = lo
+    if a > hi - 2:
+        a = hi - 2
+    while xs[a + 1] <= x:
+        a += 1
+    while xs[a] > x:
+        a -= 1
+    cur[j] = a
+    b = a + 1
     s = (zs[b] - zs[a]) / (xs[b] - xs[a])
     return zs[a] + s * (x - xs[a]), s
 
@@ -378,12 +386,13 @@ def _wheel_rows(x, rail, rail_w, rail_t, nst, spacing, dofs, w, dw):
 
 @njit(cache=True, fastmath=True, inline="always")
 def _contact_rows(xt, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
-                  doff, drow, wrow, dwrow, dofs, wts, dws, r, rs):
+                  doff, drow, wrow, dwrow, dofs, wts, dws, r, rs, cur):
     """Rows of ``B`` under the four wheels, at ``xt + wheel_off`` [m]: DOFs, weights, slope weights
     [1/m], defect height ``r`` [m] and slope ``rs`` [-] (the wheel DOF is column 4, weight -1).
 
     The caller passes ``xt = x0 + V t`` [m]: computed in here, the compiled rounding of the sum
-    differs by an ulp and the (non-dissipative) Newmark run drifts by ~1e-10.
+    differs by an ulp and the (non-dissipative) Newmark run drifts by ~1e-10. ``cur`` (4,) holds
+    each wheel's position in the defect table between calls (:func:`_interp_slope_walk`).
     """
     for j in range(4):
         x = xt + wheel_off[j]
@@ -396,7 +405,7 @@ def _contact_rows(xt, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, sp
         dofs[j, 4] = wheel_dofs[j]
         wts[j, 4] = -1.0
         dws[j, 4] = 0.0
-        hz, sl = _interp_slope(dxs, dzs, doff[rail], doff[rail + 1], x)
+        hz, sl = _interp_slope_walk(dxs, dzs, doff[rail], doff[rail + 1], x, cur, j)
         r[j] = hz
         rs[j] = sl
 
@@ -531,8 +540,9 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
     pr = np.empty(4)
     pF = np.empty(4)
     # rows at t = 0 (dws and rs are scratch here: every step rewrites them)
+    cur = np.zeros(4, np.int64)
     _contact_rows(x0, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
-                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs)
+                  doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs, cur)
     for j in range(4):
         pF[j] = Fc[0, j]
         alpha[j] = Al[0, j]
@@ -547,7 +557,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
         _band_solve(Lf, Lb, inv_d, b, outp)
         # --- contact geometry at t
         _contact_rows(x0 + V * t, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing,
-                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs)
+                      dxs, dzs, doff, drow, wrow, dwrow, dofs, wts, dws, r, rs, cur)
         # S = B K_eff^-1 B^T from the contact block of K_eff^-1 ; alpha0 = B u0 + r
         for j in range(4):
             s0 = r[j]
