@@ -14,9 +14,8 @@ import scipy.sparse as sp
 
 from trackaccel.errors import ModelError
 from trackaccel.model.defects import make_defect
-from trackaccel.model.explicit import _pair_matvec, _split_offdiag
 from trackaccel.model.params import default_params
-from trackaccel.model.solver import _interp_slope_walk, build_problem
+from trackaccel.model.solver import _interp_slope_walk, _pair_matvec, _split_offdiag, build_problem
 
 
 @pytest.fixture(scope="module")

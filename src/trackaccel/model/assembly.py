@@ -430,6 +430,21 @@ def contact_matrix(track: TrackSystem, vehicle: VehicleSystem, wheel_x: np.ndarr
     return sp.csr_matrix((vals, (rows, cols)), shape=(4, track.ndof + vehicle.ndof))
 
 
+def contact_matrix_dense(track: TrackSystem, vehicle: VehicleSystem, wheel_x: np.ndarray) -> np.ndarray:
+    """:func:`contact_matrix` as a dense (4, ndof) array (the static solutions and start state
+    use it as such; building the sparse one costs ~1 ms of scipy overhead per call)."""
+    wheel_x = np.asarray(wheel_x, float)
+    if wheel_x.shape != (4,):
+        raise ParameterError(f"wheel_x: needs 4 positions (wheels 1-4), got shape {wheel_x.shape}")
+    B = np.zeros((4, track.ndof + vehicle.ndof))
+    for j in range(4):
+        dofs, N = contact_rows(track, int(vehicle.wheel_rail[j]), float(wheel_x[j]))
+        ok = dofs >= 0
+        B[j, dofs[ok]] = N[ok]
+        B[j, track.ndof + int(vehicle.wheel_dofs[j])] = -1.0
+    return B
+
+
 def wheel_positions(params: ModelParams, x_trailing: float) -> np.ndarray:
     """Positions of wheels 1-4 [m] for a trailing-axle position ``x_trailing`` [m]."""
     a = params.vehicle.axs
@@ -437,11 +452,21 @@ def wheel_positions(params: ModelParams, x_trailing: float) -> np.ndarray:
 
 
 def block_system(track: TrackSystem, vehicle: VehicleSystem) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
-    """Block-diagonal uncoupled ``(M, C, K)``: track DOFs first, then vehicle DOFs."""
-    M = sp.block_diag([track.M, sp.csr_matrix(vehicle.M)], format="csr")
-    C = sp.block_diag([track.C, sp.csr_matrix(vehicle.C)], format="csr")
-    K = sp.block_diag([track.K, sp.csr_matrix(vehicle.K)], format="csr")
-    return M, C, K
+    """Block-diagonal uncoupled ``(M, C, K)``: track DOFs first, then vehicle DOFs.
+
+    (Built from the triplets in one conversion each: ``scipy.sparse.block_diag`` took ~7 ms per
+    call in format conversions, a fifth of a fit run's set-up.)
+    """
+    nt = track.ndof
+    n = nt + vehicle.ndof
+
+    def stack(At: sp.spmatrix, Av: np.ndarray) -> sp.csr_matrix:
+        A = sp.coo_matrix(At)
+        r, c = np.nonzero(Av)
+        return sp.csr_matrix((np.concatenate([A.data, Av[r, c]]),
+                              (np.concatenate([A.row, r + nt]), np.concatenate([A.col, c + nt]))), shape=(n, n))
+
+    return stack(track.M, vehicle.M), stack(track.C, vehicle.C), stack(track.K, vehicle.K)
 
 
 def coupled_linear_system(

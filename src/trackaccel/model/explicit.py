@@ -27,16 +27,18 @@ import numpy as np
 from numba import njit
 
 from trackaccel.errors import ModelError
-from trackaccel.model.assembly import contact_matrix
+from trackaccel.model.assembly import contact_matrix_dense
 from trackaccel.model.contact import linear_stiffness
 from trackaccel.model.solver import (
     Problem,
     Trajectory,
     _contact_rows,
     _contact_work,
+    _pair_matvec,
     _record_contact,
     _seat_start,
     _seat_step,
+    _split_offdiag,
     _step_buffers,
     _store_state,
     _wheel_x,
@@ -76,10 +78,10 @@ def omega_max(prob: Problem, iters: int = 150, load_factor: float = PEAK_LOAD_FA
     track (the two highest pairs are 4 % apart in frequency).
     """
     x = _wheel_x(prob, 0.0)
-    B = contact_matrix(prob.track, prob.vehicle, x)
+    B = contact_matrix_dense(prob.track, prob.vehicle, x)
     P = load_factor * float(-np.sum(prob.F0)) / 4.0
     s = 1.0 / np.sqrt(prob.mdiag)
-    A = (prob.K + linear_stiffness(P, prob.Ch) * (B.T @ B)).toarray()
+    A = prob.K.toarray() + linear_stiffness(P, prob.Ch) * (B.T @ B)
     A *= s[:, None]
     A *= s[None, :]
     rng = np.random.default_rng(0)  # explicit seed: deterministic estimate
@@ -103,34 +105,6 @@ def explicit_step(prob: Problem, wmax: float | None = None) -> float:
     """
     w = omega_max(prob) if wmax is None else float(wmax)
     return min(STEP_FRACTION / w, STEP_TRAVEL / prob.speed)
-
-
-def _split_offdiag(A) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``A``'s diagonal and its upper off-diagonal pairs ``(i, j, A[i, j])``, ``i < j``, in order
-    of ``j - i`` then ``i`` (the kernel applies ``A[i, j] = A[j, i]`` to both rows).
-
-    The order matters: consecutive updates then touch different rows, so they do not wait on each
-    other through memory (in row order they did: 2.0 vs ~5 us per step, docs/model.md, "Cost of a
-    step"). ``A`` must be symmetric (the track's and the vehicle's ``K`` and ``C`` are).
-    """
-    A = A.tocoo()
-    if A.nnz and abs(A - A.T).max() > 1e-12 * abs(A).max():
-        raise ModelError("the explicit kernel needs symmetric K and C")
-    keep = (A.col > A.row) & (A.data != 0.0)
-    i, j, x = A.row[keep].astype(np.int64), A.col[keep].astype(np.int64), A.data[keep].astype(float)
-    o = np.lexsort((i, j - i))
-    return A.diagonal().astype(float), i[o], j[o], x[o]
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _pair_matvec(d, pi, pj, px, x, out):
-    """``out = A x`` for symmetric ``A`` given as its diagonal ``d`` and upper pairs (_split_offdiag)."""
-    for i in range(x.shape[0]):
-        out[i] = d[i] * x[i]
-    for q in range(px.shape[0]):
-        out[pi[q]] += px[q] * x[pj[q]]
-    for q in range(px.shape[0]):
-        out[pj[q]] += px[q] * x[pi[q]]
 
 
 @njit(cache=True, fastmath=True)

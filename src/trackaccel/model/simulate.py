@@ -35,6 +35,7 @@ from trackaccel.model.solver import (
     default_dt,
     run_newmark,
     run_reference,
+    track_rest_state,
 )
 
 log = logging.getLogger("trackaccel")
@@ -269,9 +270,7 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
         eb = energy_balance(tr.t, U, V, prob.M, prob.C, prob.K, prob.F0, alpha, prob.Ch, work, tr.dissipated)
     defect_x, defect_rail = _defect_centre(defect)
     # rest state: the track alone under its own weight (no vehicle)
-    import scipy.sparse.linalg as sla
-
-    u_rest = sla.spsolve(track.K.tocsc(), prob.F_grav[: track.ndof])
+    u_rest = track_rest_state(prob)
     rest = -u_rest[track.seat]
     L = track.length
     if reverse:

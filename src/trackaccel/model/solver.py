@@ -42,7 +42,7 @@ from trackaccel.model.assembly import (
     assemble_track,
     assemble_vehicle,
     block_system,
-    contact_matrix,
+    contact_matrix_dense,
 )
 from trackaccel.model.contact import hertz_constant, linear_stiffness
 from trackaccel.model.defects import Defect
@@ -85,6 +85,7 @@ class Problem:
     body_q: np.ndarray  # frozen body [bounce, roll]
     defect: Defect
     F_grav: np.ndarray | None = None  # gravity only [N]
+    K_track_band: np.ndarray | None = None  # track K in lower band storage (static solutions)
 
 
 def _band_width(A: sp.spmatrix) -> int:
@@ -128,7 +129,7 @@ def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | N
         wheel_off=veh.wheel_offset.astype(float), rail_w=track.rail_node_w.astype(np.int64),
         rail_t=track.rail_node_theta.astype(np.int64), nst=track.rail_node_w.shape[1],
         spacing=track.element_length, dxs=dxs, dzs=dzs, doff=doff, body_q=np.zeros(2),
-        defect=defect, F_grav=F_grav,
+        defect=defect, F_grav=F_grav, K_track_band=_to_lower_band(track.K, _band_width(track.K)),
     )
     if body_q is None:
         qs = static_body_position(prob, params.vehicle)
@@ -161,37 +162,31 @@ def _defect_at(prob: Problem, x: np.ndarray) -> np.ndarray:
 # Static equilibrium
 # ---------------------------------------------------------------------------------------------
 
-def _static_newton(K: sp.spmatrix, F0: np.ndarray, B: sp.spmatrix, r: np.ndarray, Ch: float,
-                   P_guess: float) -> tuple[np.ndarray, np.ndarray]:
+def _static_newton(Kt_band: np.ndarray, Kv: np.ndarray, F0: np.ndarray, B: np.ndarray, r: np.ndarray,
+                   Ch: float, P_guess: float) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``K u + B^T F(B u + r) = F0`` by Newton on the four contact compressions.
 
-    ``K`` alone may be singular (the wheelsets hang on the contact), ``A = K + k B^T B`` with the
+    ``K = diag(K_track, Kv)``: the track in lower band storage ``Kt_band``, the vehicle dense,
+    ``B`` the dense (4, ndof) contact matrix (:func:`~.assembly.contact_matrix_dense`). ``K`` alone
+    may be singular (the free-body vehicle hangs on the contact), ``A = K + k B^T B`` with the
     contact linearised at ``P_guess`` is not. Adding ``k B^T B u`` to both sides gives
     ``u = u0 + Z (k alpha - F(alpha))`` with ``u0 = A^-1 (F0 - k B^T r)`` and ``Z = A^-1 B^T``, so
     the compressions satisfy the 4x4 system
     ``h(alpha) = alpha - (B u0 + r) - S (k alpha - F(alpha)) = 0``, ``S = B Z``, solved by Newton
-    (``J = I - S (k I - diag F'(alpha))``). ``A`` is factorised once (sparse LU) for the five
-    right-hand sides: the same equations as a Newton iteration on all DOFs, at a fraction of the
-    cost.
+    (``J = I - S (k I - diag F'(alpha))``). ``A`` is solved once for the five right-hand sides by
+    blocks (:func:`_contact_block_solve`): the same equations as a Newton iteration on all DOFs,
+    at a fraction of the cost.
     """
-    from scipy.sparse.linalg import splu
-
     P = max(P_guess, 1.0)
     k = linear_stiffness(P, Ch)
     a_s = Ch * P ** (2.0 / 3.0)
-    Bc = sp.csr_matrix(B)
-    Bd = Bc.toarray()
-    try:
-        lu = splu(sp.csc_matrix(K + k * (Bc.T @ Bc)))
-        rhs = np.empty((K.shape[0], 5))
-        rhs[:, 0] = F0 - k * (Bd.T @ r)
-        rhs[:, 1:] = Bd.T
-        X = lu.solve(rhs)
-    except RuntimeError as err:  # singular factor: a wheel has lost contact
-        raise ModelError(f"static equilibrium failed: {err} (is every wheel in contact?)") from None
+    rhs = np.empty((B.shape[1], 5))
+    rhs[:, 0] = F0 - k * (B.T @ r)
+    rhs[:, 1:] = B.T
+    X = _contact_block_solve(Kt_band, Kv, B, k, rhs)
     u0, Z = X[:, 0], X[:, 1:]
-    a0 = Bd @ u0 + r
-    S = Bd @ Z
+    a0 = B @ u0 + r
+    S = B @ Z
     eye = np.eye(4)
     alpha = a0 + S @ np.full(4, k * a_s - P)  # the linearised-contact solution
     for _ in range(100):
@@ -212,20 +207,61 @@ def _static_newton(K: sp.spmatrix, F0: np.ndarray, B: sp.spmatrix, r: np.ndarray
     return u, F
 
 
+def _contact_block_solve(Kt_band: np.ndarray, Kv: np.ndarray, B: np.ndarray, k: float,
+                         rhs: np.ndarray) -> np.ndarray:
+    """``X = (K + k B^T B)^-1 rhs`` with ``K = diag(K_track, Kv)``, by blocks.
+
+    ``A = [[At, Atv], [Atv^T, Av]]``: ``At = K_track + k Bt^T Bt`` stays inside the track's band
+    (a wheel's row touches the two nodes of one rail element), so it is factorised by banded
+    Cholesky; the vehicle block goes through its small Schur complement
+    ``Av - Atv^T At^-1 Atv`` (11-13 DOFs). This replaced a sparse LU of the whole ``A``
+    (scipy's SuperLU plus format conversions: ~7 ms a solve against ~0.3 ms; docs/model.md).
+    """
+    nt = Kt_band.shape[1]
+    bt = Kt_band.shape[0] - 1
+    Bt, Bw = B[:, :nt], B[:, nt:]
+    ab = Kt_band.copy()
+    for j in range(B.shape[0]):
+        d = np.flatnonzero(Bt[j])
+        for p in d:
+            for q in d:
+                if p >= q:
+                    if p - q > bt:
+                        raise ModelError("contact row outside the track band")  # not for this mesh
+                    ab[p - q, q] += k * Bt[j, p] * Bt[j, q]
+    Atv = k * (Bt.T @ Bw)
+    Av = Kv + k * (Bw.T @ Bw)
+    try:
+        L = la.cholesky_banded(ab, lower=True)
+        Y = la.cho_solve_banded((L, True), np.hstack([rhs[:nt], Atv]), check_finite=False)
+        m = rhs.shape[1]
+        Yr, Ya = Y[:, :m], Y[:, m:]
+        Xv = np.linalg.solve(Av - Atv.T @ Ya, rhs[nt:] - Atv.T @ Yr)
+    except (la.LinAlgError, np.linalg.LinAlgError) as err:  # a wheel has lost contact
+        raise ModelError(f"static equilibrium failed: {err} (is every wheel in contact?)") from None
+    return np.vstack([Yr - Ya @ Xv, Xv])
+
+
 def static_body_position(prob: Problem, vehicle: VehicleParams) -> np.ndarray:
     """Static ``[bounce, roll]`` of the half body with the body free [m, rad] (wheels at ``x0``)."""
     veh = assemble_vehicle(vehicle, frozen_body=False)
     track = prob.track
-    _, _, K = block_system(track, veh)
     M = np.concatenate([track.M.diagonal(), np.diag(veh.M)])
     rot = np.concatenate([track.is_rotation, veh.is_rotation])
     F0 = np.where(rot, 0.0, -G * M)
     x = prob.x0 + veh.wheel_offset
-    B = contact_matrix(track, veh, x)
+    B = contact_matrix_dense(track, veh, x)
     r = _defect_at(prob, x)
-    u, _ = _static_newton(K, F0, B, r, prob.Ch, vehicle.total_mass * G / 4)
+    u, _ = _static_newton(prob.K_track_band, veh.K, F0, B, r, prob.Ch, vehicle.total_mass * G / 4)
     nb = track.ndof + veh.ndof - 2
     return u[nb:nb + 2].copy()
+
+
+def track_rest_state(prob: Problem) -> np.ndarray:
+    """Displacement [m, rad] of the track alone under its own weight (no vehicle): banded Cholesky
+    of the track's ``K`` (in place of a sparse LU, which also imported ``scipy.sparse.linalg``)."""
+    L = la.cholesky_banded(prob.K_track_band, lower=True)
+    return la.cho_solve_banded((L, True), prob.F_grav[: prob.track.ndof], check_finite=False)
 
 
 def quasi_static_velocity(prob: Problem, u0: np.ndarray, h: float = 1e-3) -> np.ndarray:
@@ -248,8 +284,9 @@ def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.nd
     Williams (1994), section 3.6.2 (initial conditions; here replaced by equilibrium).
     """
     x = _wheel_x(prob, t)
-    B = contact_matrix(prob.track, prob.vehicle, x)
-    return _static_newton(prob.K, prob.F0, B, _defect_at(prob, x), prob.Ch, float(-np.sum(prob.F0)) / 4.0)
+    B = contact_matrix_dense(prob.track, prob.vehicle, x)
+    return _static_newton(prob.K_track_band, prob.vehicle.K, prob.F0, B, _defect_at(prob, x), prob.Ch,
+                          float(-np.sum(prob.F0)) / 4.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,21 +298,26 @@ def _band_solve(Lr, Lb, inv_d, b, outp):
     """Solve (L L^T) x = b for a banded Cholesky factor L; x is ``outp[bw:bw+n]``.
 
     Storage (see :func:`_split_band`): ``Lr[i, m] = L[i, i-bw+m]`` and ``Lb[i, k] = L[i+k+1, i]``,
-    zero outside the matrix; ``outp`` has ``bw`` zeros of padding at both ends so every inner
-    product is a fixed-length, contiguous loop the compiler can vectorise.
+    zero outside the matrix; ``outp`` has ``bw`` zeros of padding at both ends (the updates that
+    fall there add zero). Both substitutions are in column (axpy) form: once ``x[j]`` is known it
+    is subtracted from the ``bw`` rows it enters, so a row waits on one multiply-add of the row
+    before it, not on a ``bw``-term sum (the dot-product form took 10.4 us for the thesis
+    track, this one ~4 us; docs/model.md, "Cost of a step").
     """
     bw = Lr.shape[1]
     n = b.shape[0]
     for i in range(n):
-        s = b[i]
-        for m in range(bw):
-            s -= Lr[i, m] * outp[i + m]
-        outp[i + bw] = s * inv_d[i]
-    for i in range(n - 1, -1, -1):
-        s = outp[i + bw]
+        outp[i + bw] = b[i]
+    for j in range(n):
+        y = outp[j + bw] * inv_d[j]
+        outp[j + bw] = y
         for k in range(bw):
-            s -= Lb[i, k] * outp[i + bw + 1 + k]
-        outp[i + bw] = s * inv_d[i]
+            outp[j + bw + 1 + k] -= Lb[j, k] * y
+    for i in range(n - 1, -1, -1):
+        x = outp[i + bw] * inv_d[i]
+        outp[i + bw] = x
+        for m in range(bw):
+            outp[i + m] -= Lr[i, m] * x
 
 
 def _split_band(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -305,15 +347,32 @@ def _sym_band_matvec(A, x, out):
                 out[j] += a * x[j + k]
 
 
-@njit(cache=True, fastmath=True)
-def _csr_matvec(indptr, indices, data, x, out):
-    """out = A x for A in CSR form (the damping matrix has only ~300 non-zeros)."""
-    n = x.shape[0]
-    for i in range(n):
-        s = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            s += data[p] * x[indices[p]]
-        out[i] = s
+def _split_offdiag(A) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``A``'s diagonal and its upper off-diagonal pairs ``(i, j, A[i, j])``, ``i < j``, in order
+    of ``j - i`` then ``i`` (the kernel applies ``A[i, j] = A[j, i]`` to both rows).
+
+    The order matters: consecutive updates then touch different rows, so they do not wait on each
+    other through memory (in row order they did: 2.0 vs ~5 us per step, docs/model.md, "Cost of a
+    step"). ``A`` must be symmetric (the track's and the vehicle's ``K`` and ``C`` are).
+    """
+    A = A.tocoo()
+    if A.nnz and abs(A - A.T).max() > 1e-12 * abs(A).max():
+        raise ModelError("the explicit kernel needs symmetric K and C")
+    keep = (A.col > A.row) & (A.data != 0.0)
+    i, j, x = A.row[keep].astype(np.int64), A.col[keep].astype(np.int64), A.data[keep].astype(float)
+    o = np.lexsort((i, j - i))
+    return A.diagonal().astype(float), i[o], j[o], x[o]
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _pair_matvec(d, pi, pj, px, x, out):
+    """``out = A x`` for symmetric ``A`` given as its diagonal ``d`` and upper pairs (_split_offdiag)."""
+    for i in range(x.shape[0]):
+        out[i] = d[i] * x[i]
+    for q in range(px.shape[0]):
+        out[pi[q]] += px[q] * x[pj[q]]
+    for q in range(px.shape[0]):
+        out[pj[q]] += px[q] * x[pi[q]]
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -472,9 +531,9 @@ def _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _dissipation_power(Cp, Ci, Cd, v, cv):
-    """Damping power ``v . C v`` [W] (``cv`` receives ``C v``)."""
-    _csr_matvec(Cp, Ci, Cd, v, cv)
+def _dissipation_power(Cd, ci, cj, cx, v, cv):
+    """Damping power ``v . C v`` [W] (``cv`` receives ``C v``; ``C`` as in :func:`_split_offdiag`)."""
+    _pair_matvec(Cd, ci, cj, cx, v, cv)
     p = 0.0
     for i in range(v.shape[0]):
         p += v[i] * cv[i]
@@ -495,7 +554,7 @@ def _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W):
 
 
 @njit(cache=True, fastmath=True)
-def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, Kinv_cols, Kcc, cmap,
+def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cd, ci, cj, cx, F0, Kinv_cols, Kcc, cmap,
                     rail_w, rail_t, nst, spacing, wheel_dofs, wheel_rail, wheel_off, x0, V,
                     dxs, dzs, doff, Ch, U, Vs, Fc, Al, Sl, tol, store_every, seats, cb_seat,
                     Eb, seat_min, Dc, Wc, with_dissipation):
@@ -531,7 +590,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
     cv = np.empty(n)
     p_diss = 0.0
     if with_dissipation:
-        p_diss = _dissipation_power(Cp, Ci, Cd, v, cv)
+        p_diss = _dissipation_power(Cd, ci, cj, cx, v, cv)
     D = 0.0
     W = 0.0
     kst = 0
@@ -551,7 +610,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
         # --- linear predictor
         for i in range(n):
             tmp[i] = c3 * u[i] + v[i]
-        _csr_matvec(Cp, Ci, Cd, tmp, tmp2)
+        _pair_matvec(Cd, ci, cj, cx, tmp, tmp2)
         for i in range(n):
             b[i] = F0[i] + mdiag[i] * (c1 * u[i] + c2 * v[i] + a[i]) + tmp2[i]
         _band_solve(Lf, Lb, inv_d, b, outp)
@@ -663,7 +722,7 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cp, Ci, Cd, F0, K
         _record_contact(step, F, rs, dofs, dws, u, Fc, Sl)
         _seat_step(dt, seats, cb_seat, u, v, vseat, Eb, seat_min)
         if with_dissipation:
-            pd = _dissipation_power(Cp, Ci, Cd, v, cv)
+            pd = _dissipation_power(Cd, ci, cj, cx, v, cv)
             D += 0.5 * dt * (p_diss + pd)
             p_diss = pd
         kst = _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W)
@@ -766,7 +825,7 @@ def _step_buffers(prob: Problem, nsteps: int, store_every: int, u: np.ndarray, v
     fixed-step run (shared by :func:`run_newmark` and :func:`~.explicit.run_zhai`)."""
     n = prob.ndof
     x = _wheel_x(prob, 0.0)
-    B = contact_matrix(prob.track, prob.vehicle, x)
+    B = contact_matrix_dense(prob.track, prob.vehicle, x)
     a = (prob.F0 - prob.K @ u - prob.C @ v - B.T @ Fst) / prob.mdiag
     nst_store = nsteps // store_every
     U = np.empty((nst_store + 1, n))
@@ -784,13 +843,6 @@ def _step_buffers(prob: Problem, nsteps: int, store_every: int, u: np.ndarray, v
     return a, _StepBuffers(U, Vs, Fc, Al, Sl, seats, cb_seat, np.zeros(len(seats)),
                            np.full(len(seats), np.inf), np.zeros(nst_store + 1), np.zeros(nst_store + 1),
                            nst_store)
-
-
-def _csr_arrays(A: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``indptr, indices, data`` of ``A`` in CSR form without explicit zeros (kernel arguments)."""
-    Csr = sp.csr_matrix(A)
-    Csr.eliminate_zeros()
-    return Csr.indptr.astype(np.int64), Csr.indices.astype(np.int64), Csr.data.astype(float)
 
 
 def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, store_every: int = 1,
@@ -822,7 +874,7 @@ def run_newmark(prob: Problem, dt: float | None = None, *, tol: float = 1e-13, s
     Lf, Lb, inv_d = _split_band(L)
     a, b = _step_buffers(prob, nsteps, store_every, u, v, Fst)
     done, iters = _newmark_kernel(
-        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, *_csr_arrays(prob.C), prob.F0, Kc, Kcc,
+        nsteps, dt, u.copy(), v, a, prob.mdiag, Lf, Lb, inv_d, *_split_offdiag(prob.C), prob.F0, Kc, Kcc,
         cmap, prob.rail_w, prob.rail_t, prob.nst, prob.spacing, prob.wheel_dofs.astype(np.int64),
         prob.wheel_rail, prob.wheel_off, prob.x0, prob.speed, prob.dxs, prob.dzs, prob.doff,
         prob.Ch, b.U, b.V, b.F, b.alpha, b.slope, tol, int(store_every), b.seats, b.cb_seat, b.Eb,
