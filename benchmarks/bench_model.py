@@ -1,6 +1,6 @@
 """Benchmark of the bundled model (issues 3 and 12): AQMH 4228 at 110 km/h over 18 bays with a weld dip.
 
-Runs the default (compiled Zhai explicit) scheme at its default step (``omega_max dt = 0.2``), the
+Runs the default (compiled Zhai explicit) scheme at its default step (``explicit.explicit_step``), the
 same scheme at the former fixed 20 us step, the implicit Newmark scheme and the reference (scipy
 RK45) in the same process, and prints wall time, integration time, steps, right-hand-side
 evaluations, the speed ratio and the differences of the peak contact force and peak sleeper
