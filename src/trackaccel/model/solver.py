@@ -600,6 +600,8 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cd, ci, cj, cx, F
     pF = np.empty(4)
     # rows at t = 0 (dws and rs are scratch here: every step rewrites them)
     cur = np.zeros(4, np.int64)
+    cf = np.zeros(20)  # coefficients and K_eff^-1 rows of the state update (<= 4 x 5)
+    cr = np.zeros(20, np.int64)
     _contact_rows(x0, wheel_off, wheel_rail, wheel_dofs, rail_w, rail_t, nst, spacing, dxs, dzs,
                   doff, drow, wrow, dwrow, pdofs, pwts, dws, pr, rs, cur)
     for j in range(4):
@@ -698,16 +700,25 @@ def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cd, ci, cj, cx, F
                 alpha[j] = anew
         if not converged:
             return -step, iters_total
-        # --- update state: u = u0 - K_eff^-1 B^T F
+        # --- update state: u = u0 - K_eff^-1 B^T F, four rows of K_eff^-1 per pass over u0
+        # (one pass per row re-read and re-wrote u0 20 times a step)
+        nr = 0
         for j in range(4):
             if F[j] != 0.0:
                 for k in range(5):
                     d = dofs[j, k]
                     if d >= 0:
-                        f = F[j] * wts[j, k]
-                        row = cmap[d]
-                        for i in range(n):
-                            u0[i] -= f * Kinv_cols[row, i]
+                        cf[nr] = F[j] * wts[j, k]
+                        cr[nr] = cmap[d]
+                        nr += 1
+        for q in range(nr, (nr + 3) // 4 * 4):
+            cf[q] = 0.0
+            cr[q] = cr[0]
+        for q in range(0, nr, 4):
+            f0, f1, f2, f3 = cf[q], cf[q + 1], cf[q + 2], cf[q + 3]
+            r0, r1, r2, r3 = cr[q], cr[q + 1], cr[q + 2], cr[q + 3]
+            for i in range(n):
+                u0[i] -= (f0 * Kinv_cols[r0, i] + f1 * Kinv_cols[r1, i]) + (f2 * Kinv_cols[r2, i] + f3 * Kinv_cols[r3, i])
         # discrete work of the moving contact: F_mean * (B_new - B_old) u_mean + F_mean * dr
         W = _contact_work(W, F, pF, dofs, wts, pdofs, pwts, r, pr, u, u0)
         for i in range(n):
