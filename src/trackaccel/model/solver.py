@@ -25,6 +25,7 @@ fast schemes in train/track dynamics.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -46,7 +47,7 @@ from trackaccel.model.assembly import (
 )
 from trackaccel.model.contact import hertz_constant, linear_stiffness
 from trackaccel.model.defects import Defect
-from trackaccel.model.params import G, ModelParams, VehicleParams
+from trackaccel.model.params import G, ModelParams, TrackParams, VehicleParams
 
 log = logging.getLogger("trackaccel")
 
@@ -103,6 +104,42 @@ def _to_lower_band(A: sp.spmatrix, bw: int) -> np.ndarray:
     return ab
 
 
+@functools.lru_cache(maxsize=32)
+def _track_system_cached(track: TrackParams) -> TrackSystem:
+    return _read_only(assemble_track(track))
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_system_cached(vehicle: VehicleParams, frozen_body: bool) -> VehicleSystem:
+    return _read_only(assemble_vehicle(vehicle, frozen_body=frozen_body))
+
+
+def _read_only(system):
+    """``system`` with its numpy arrays made read-only (a cached system is shared by runs)."""
+    for v in vars(system).values():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    return system
+
+
+def _track_system(track: TrackParams) -> TrackSystem:
+    """:func:`~.assembly.assemble_track`, memoised on the (frozen, hashable) parameters: the runs
+    of a fit or of a template grid repeat the same track and vehicle (per run ~4 ms of set-up;
+    docs/model.md, "Cost of a step"). Unhashable parameters are assembled every time."""
+    try:
+        return _track_system_cached(track)
+    except TypeError:  # unhashable parameter object
+        return assemble_track(track)
+
+
+def _vehicle_system(vehicle: VehicleParams, frozen_body: bool) -> VehicleSystem:
+    """:func:`~.assembly.assemble_vehicle`, memoised as :func:`_track_system`."""
+    try:
+        return _vehicle_system_cached(vehicle, bool(frozen_body))
+    except TypeError:
+        return assemble_vehicle(vehicle, frozen_body=frozen_body)
+
+
 def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | None = None) -> Problem:
     """Assemble the frozen-body system and the run geometry for ``params``.
 
@@ -110,8 +147,8 @@ def build_problem(params: ModelParams, defect: Defect, *, body_q: np.ndarray | N
     free (:func:`static_body_position`), scaled by ``run.body_height_factor``, plus
     ``run.body_roll``.
     """
-    track = assemble_track(params.track)
-    veh = assemble_vehicle(params.vehicle, frozen_body=True)
+    track = _track_system(params.track)
+    veh = _vehicle_system(params.vehicle, True)
     M, C, K = block_system(track, veh)
     n = track.ndof + veh.ndof
     mdiag = M.diagonal().copy()
@@ -244,7 +281,7 @@ def _contact_block_solve(Kt_band: np.ndarray, Kv: np.ndarray, B: np.ndarray, k: 
 
 def static_body_position(prob: Problem, vehicle: VehicleParams) -> np.ndarray:
     """Static ``[bounce, roll]`` of the half body with the body free [m, rad] (wheels at ``x0``)."""
-    veh = assemble_vehicle(vehicle, frozen_body=False)
+    veh = _vehicle_system(vehicle, False)
     track = prob.track
     M = np.concatenate([track.M.diagonal(), np.diag(veh.M)])
     rot = np.concatenate([track.is_rotation, veh.is_rotation])
