@@ -237,19 +237,37 @@ def simulate(
     return res
 
 
+def _columns(U: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``U[:, idx]`` for a 2-D index array, as a read-only strided view when the DOFs form a
+    regular grid (``idx[i, k] = idx[0, 0] + a i + b k``, as the station layout gives for one rail
+    element per bay), else a copy by fancy indexing. The seven gathers of a result took ~9 ms of
+    a template run's ~65 (docs/model.md, "Cost of a step")."""
+    idx = np.asarray(idx)
+    if U.ndim == 2 and idx.ndim == 2 and idx.size and U.flags.c_contiguous:
+        a = int(idx[1, 0] - idx[0, 0]) if idx.shape[0] > 1 else 0
+        b = int(idx[0, 1] - idx[0, 0]) if idx.shape[1] > 1 else 0
+        i, k = np.indices(idx.shape)
+        if a >= 0 and b >= 0 and np.array_equal(idx, idx[0, 0] + a * i + b * k) and idx[0, 0] >= 0 \
+                and int(idx.max()) < U.shape[1]:
+            step = U.strides[1]
+            return np.lib.stride_tricks.as_strided(U[:, int(idx[0, 0]):], shape=(U.shape[0],) + idx.shape,
+                                                   strides=(U.strides[0], a * step, b * step), writeable=False)
+    return U[:, idx]
+
+
 def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Defect, reverse: bool,
                  with_energy: bool) -> SimResult:
     from trackaccel.provenance import provenance
 
     track = prob.track
     U, V = tr.U, tr.V
-    rail_w = U[:, track.rail_w]
-    rail_v = V[:, track.rail_w]
-    rail_th = U[:, track.rail_theta]
-    sl_w = U[:, track.sleeper]
-    sl_v = V[:, track.sleeper]
-    seat_w = U[:, track.seat]
-    seat_v = V[:, track.seat]
+    rail_w = _columns(U, track.rail_w)
+    rail_v = _columns(V, track.rail_w)
+    rail_th = _columns(U, track.rail_theta)
+    sl_w = _columns(U, track.sleeper)
+    sl_v = _columns(V, track.sleeper)
+    seat_w = _columns(U, track.seat)
+    seat_v = _columns(V, track.seat)
     wr = rail_w.transpose(0, 2, 1)  # = U[:, track.rail_w.T] without a second gather
     vr = rail_v.transpose(0, 2, 1)
     pad = -(track.kp * (wr - seat_w) + track.cp * (vr - seat_v))
