@@ -264,12 +264,41 @@ def load_catalog(path: str | os.PathLike[str] | None = DEFAULT_CATALOG) -> Catal
     folder = resolve_catalog_path(path)
     if not folder.is_dir():
         raise InputError(folder, "catalog folder not found")
+    key = _stamp(folder)
+    if key is not None and (hit := _LOADED.get(key)) is not None:
+        return hit
     tables = {name: read_table(folder / s.file, s) for name, s in SCHEMAS.items()}
     cat = Catalog(path=folder, **tables)
     for check in _CROSS_CHECKS:
         check(cat)
     log.debug("catalog %s: %s", folder, {n: t.height for n, t in tables.items()})
+    if key is not None:
+        if len(_LOADED) >= _LOADED_MAX:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = cat
     return cat
+
+
+#: Catalogs already read and validated in this process, keyed by :func:`_stamp`: a pipeline, a
+#: batch and a report load the same folder many times (about 0.25 s each: twelve tables through
+#: polars with their schema and cross-checks). A changed, added or removed table changes the key,
+#: so a hit is the catalog the files hold now. Only catalogs that validated are kept; the Catalog
+#: is frozen and its tables are polars frames, which are not changed in place.
+_LOADED: dict[tuple, Catalog] = {}
+_LOADED_MAX = 8
+
+
+def _stamp(folder: Path) -> tuple | None:
+    """(folder, and for each table its file's mtime [ns], size and inode), or None when a table
+    file cannot be stat'ed (the read then reports it)."""
+    parts: list[object] = [str(folder.resolve())]
+    for s in SCHEMAS.values():
+        try:
+            st = (folder / s.file).stat()
+        except OSError:
+            return None
+        parts.append((s.file, st.st_mtime_ns, st.st_size, st.st_ino))
+    return tuple(parts)
 
 
 __all__ = [
