@@ -297,3 +297,45 @@ def test_accuracy_matrix_command(tmp_path):
     assert "trackaccel accuracy --noise digital-24bit --noise realistic --cases in-model --quick" in md.read_text()
     bad = CliRunner().invoke(main, ["accuracy", "--cases", "nonsense"])
     assert bad.exit_code == 2 and "nonsense" in bad.output and "Traceback" not in bad.output
+
+
+def test_taper_brings_a_moving_run_to_rest_consistently():
+    from scipy.integrate import cumulative_trapezoid
+
+    from trackaccel.synth.cases import taper_to_rest
+
+    # a run cut while the sleeper still moves: d = A sin(w t) + B t (velocity B at both cuts)
+    t = np.arange(int(0.4 * FS)) / FS
+    w, A, B = 2 * np.pi * 7.0, 1e-3, 2e-3
+    d, v, a = A * np.sin(w * t) + B * t, A * w * np.cos(w * t) + B, -A * w**2 * np.sin(w * t)
+    D, Acc = taper_to_rest(t, d, v, a, taper_s=0.03)
+    # the pair is consistent: the acceleration, integrated twice from rest at the first sample,
+    # is the tapered displacement (trapezoid error of a 7 Hz sine at 32 kHz: ~1e-7 relative;
+    # 1e-4 of the amplitude bounds it with room); the untapered pair misses by the velocity the
+    # cut leaves (B x 0.4 s = 0.8 mm, 80 % of A)
+    x = cumulative_trapezoid(cumulative_trapezoid(Acc, dx=1 / FS, initial=0.0), dx=1 / FS, initial=0.0)
+    assert np.max(np.abs(x - D)) < 1e-4 * A
+    x0 = cumulative_trapezoid(cumulative_trapezoid(a, dx=1 / FS, initial=0.0), dx=1 / FS, initial=0.0)
+    assert np.max(np.abs(x0 + v[0] * t - d)) < 1e-4 * A  # (the raw pair needs the start velocity)
+    assert abs(x0[-1] - (d[-1] - d[0])) > 0.5 * A
+    # at rest at both ends, untouched in the middle
+    assert D[0] == 0.0 and abs(D[-1]) < 1e-6 * A
+    k = int(0.03 * FS)
+    np.testing.assert_array_equal(D[k:-k], d[k:-k])
+    np.testing.assert_array_equal(Acc[k:-k], a[k:-k])
+
+
+@pytest.mark.slow
+def test_pass_case_acceleration_integrates_to_its_truth():
+    from scipy.integrate import cumulative_trapezoid
+
+    from trackaccel.synth import cases
+
+    # the model's run ends with the sleeper still moving (~2 mm/s); the record's acceleration
+    # must still be the second derivative of the truth it is scored against, or a double
+    # integration "errs" by the lost velocity step (0.25 mm, 19 % of this peak, before the
+    # taper). Residual with the taper: the spline/interpolation mismatch between the model's
+    # displacement and velocity series (0.0004 mm measured); 0.5 % of the peak bounds it.
+    t, d, a, _ = cases.truth_response(1, "aqmh4228", 100.0, "in-model")
+    x = cumulative_trapezoid(cumulative_trapezoid(a, dx=1 / FS, initial=0.0), dx=1 / FS, initial=0.0)
+    assert np.max(np.abs(x - d)) < 5e-3 * d.max()

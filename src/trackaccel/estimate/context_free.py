@@ -30,22 +30,27 @@ Nothing is registered globally: the estimate layer calls these functions directl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from trackaccel.errors import ParameterError
-from trackaccel.signal.baseline import DEFAULT_DEGREE, QuietBaselinePlan, refine_quiet_spans
+from trackaccel.signal.baseline import (
+    DEFAULT_DEGREE,
+    PiecewiseQuietBaselinePlan,
+    refine_quiet_spans,
+)
 from trackaccel.signal.integrate import METHODS, resolve_params
 from trackaccel.signal.noise import (
     NoiseEstimate,
     QuietSpans,
     find_quiet_spans,
+    iter_noise_surrogates,
+    iter_quantisation_surrogates,
     measure_noise,
-    noise_surrogates,
     quantisation_step,
-    quantisation_surrogates,
 )
 from trackaccel.signal.peaks import excursions
 
@@ -118,7 +123,7 @@ class _Route:
     disp: np.ndarray  # over the section
     info: dict[str, Any]
     flat: tuple[int, int]  # in section samples
-    run: Any  # callable(stack of section accelerations) -> their displacements
+    run: Any  # callable(one section acceleration) -> its displacement
     preset: str | None
     params: dict[str, Any]
     peak_mm: float = 0.0
@@ -136,15 +141,17 @@ def _section(n: int, window: tuple[int, int] | None) -> tuple[int, int]:
 
 
 def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, degree, keep_stages) -> _Route:
-    plan = QuietBaselinePlan(acc.size, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
+    """``spans``: the quiet stretches in order (before, the rests inside the pass, after)."""
+    plan = PiecewiseQuietBaselinePlan(acc.size, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz,
+                                      degree=degree)
     disp, info = plan.apply(acc, keep_stages=keep_stages)
 
-    def run(xs):
-        return plan.apply(xs)[0]
+    def run(x):
+        return plan.apply(x)[0]
 
     params = {"quiet_spans_samples": [list(s) for s in spans], "degree": int(degree),
               "sensor_highpass": list(sensor_highpass) if sensor_highpass else None, "hum_hz": hum_hz,
-              "section_samples": list(info["window"])}
+              "section_samples": list(info["window"]), "pieces": len(spans) - 1}
     return _Route(QUIET_BASELINE, disp, info, tuple(info["flat"]), run, None, params)
 
 
@@ -155,14 +162,22 @@ def _fft_route(acc: np.ndarray, fs: float, keep_stages: bool) -> _Route:
     sec = tuple(int(x) for x in info.get("window", (0, acc.size)))
     flat = tuple(int(x) for x in info.get("flat", sec))
 
-    def run(xs):
-        return np.array([func(x, fs, window=None, **p)[0] for x in xs])
+    def run(x):
+        return func(x, fs, window=None, **p)[0]
 
     params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()}
     return _Route(FALLBACK_PRESET, disp, info, flat, run, pname, {"method": mname, **params})
 
 
-def _propagate(route: _Route, noise_sets: np.ndarray, seed: int) -> None:
+#: The surrogates' outputs over the pass are kept between the two passes of :func:`_propagate`
+#: when they fit in this many bytes (a 1-2 s record: about 10 MB); beyond it each surrogate is
+#: made and run again in the second pass, so memory stays a few records whatever the length.
+KEEP_OUTPUTS_BYTES = 32 << 20
+
+Surrogates = Callable[[], Iterator[np.ndarray]]
+
+
+def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None:
     """Noise floor and interval of a route (fills ``route`` in place).
 
     With ``d`` the route's noise-free output, ``n`` its output for the noise alone and
@@ -174,19 +189,39 @@ def _propagate(route: _Route, noise_sets: np.ndarray, seed: int) -> None:
     hold at once with at least 95 % (each part is a 95 % bound), so the interval is
     conservative; it widens by itself when the noise rivals the signal (R becomes the whole pass
     and ``max_R`` the noise's own largest excursion).
+
+    ``surrogates()`` gives a fresh iterator over the same ``count`` noise records (seeded), one
+    record at a time. R depends on the floor, which needs every surrogate, so this runs in two
+    passes: the floor, then each surrogate's largest excursions over R. The outputs of the first
+    pass are kept for the second when they fit in :data:`KEEP_OUTPUTS_BYTES`, else the second pass
+    makes and runs them again (the same records: the answers are the same either way).
     """
     f0, f1 = route.flat
     p = excursions(route.disp, f0, f1).down_m
     route.peak_mm = 1e3 * p
-    if noise_sets.size == 0:
+    if surrogates is None or count <= 0:
         return
-    nd = route.run(noise_sets)[:, f0:f1]
-    floor = float(np.sqrt(np.mean(nd**2)))
+    span = f1 - f0
+    keep = count * span * 8 <= KEEP_OUTPUTS_BYTES
+    kept: list[np.ndarray] = []
+    sq = 0.0
+    for x in surrogates():
+        nd = route.run(x)[f0:f1]
+        sq += float(np.dot(nd, nd))
+        if keep:
+            kept.append(nd.copy())
+    floor = math.sqrt(sq / (count * span))
     route.floor_mm = 1e3 * floor
     down = -route.disp[f0:f1]
     region = down >= p - 3.0 * floor  # where the true peak may lie, given the noise
-    up = float(np.quantile(np.max(-nd[:, region], axis=1), 0.975))
-    dn = float(np.quantile(np.max(nd[:, region], axis=1), 0.975))
+    outs = kept if keep else (route.run(x)[f0:f1] for x in surrogates())
+    ups, dns = [], []
+    for nd in outs:
+        r = nd[region]
+        ups.append(float(np.max(-r)))
+        dns.append(float(np.max(r)))
+    up = float(np.quantile(ups, 0.975))
+    dn = float(np.quantile(dns, 0.975))
     route.shift_mm = (1e3 * up, 1e3 * dn)
     b, hw = METHOD_ERROR[route.name]
     lo = max(0.0, (p - up) / (1 + b + hw))
@@ -230,6 +265,7 @@ def estimate_context_free(
     seed: int = 0,
     route: str = "auto",
     refine: bool = True,
+    use_rests: bool = True,
 ) -> ContextFreeEstimate:
     """Displacement of an acceleration record [m/s^2] with no context (see the module docstring).
 
@@ -262,6 +298,10 @@ def estimate_context_free(
     refine : bool
         Tighten detected quiet stretches to where the first integration shows the sleeper moving
         (:func:`trackaccel.signal.baseline.refine_quiet_spans`); given stretches are kept.
+    use_rests : bool
+        Also hold the sleeper at rest where it rests inside the pass (between bogies or
+        vehicles far enough apart, :attr:`trackaccel.signal.noise.QuietSpans.rests`): the pass is
+        integrated piece by piece (:class:`trackaccel.signal.baseline.PiecewiseQuietBaselinePlan`).
     """
     acc = np.asarray(acc_ms2, dtype=float)
     if acc.ndim != 1 or acc.size < 16:
@@ -313,7 +353,9 @@ def estimate_context_free(
             spans = (qs.before, qs.after)
             if refine and quiet_spans is None:
                 spans = refine_quiet_spans(x, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
-            routes.append(_quiet_route(x, fs, spans, sensor_highpass, hum_hz, degree, keep_stages))
+            rests = [r for r in qs.rests if spans[0][1] < r[0] and r[1] < spans[1][0]] if use_rests else []
+            routes.append(_quiet_route(x, fs, [spans[0], *rests, spans[1]], sensor_highpass, hum_hz, degree,
+                                       keep_stages))
         except ParameterError:
             if route == QUIET_BASELINE:
                 raise
@@ -322,15 +364,19 @@ def estimate_context_free(
                              f"{'before' if qs.before is None else 'after'} the pass")
     if route in ("auto", FALLBACK_PRESET):
         routes.append(_fft_route(x, fs, keep_stages))
-    # 4) noise through each route
+    # 4) noise through each route, one surrogate at a time (a long record's memory stays bounded)
     m = x.size
-    if est is not None and n_surrogates > 0:
-        sets = noise_surrogates(est, m, fs, int(n_surrogates), np.random.SeedSequence([int(seed), 10]))
-        if undithered:
-            sets = sets + quantisation_surrogates(x, fs, step, int(n_surrogates),
-                                                  np.random.SeedSequence([int(seed), 11]))
-    else:
-        sets = np.empty((0, m))
+    count = int(n_surrogates) if est is not None else 0
+    surrogates: Surrogates | None = None
+    if est is not None and count > 0:
+        est_ = est
+
+        def surrogates() -> Iterator[np.ndarray]:
+            it = iter_noise_surrogates(est_, m, fs, count, np.random.SeedSequence([int(seed), 10]))
+            if not undithered:
+                return it
+            q = iter_quantisation_surrogates(x, fs, float(step), count, np.random.SeedSequence([int(seed), 11]))
+            return (a + b for a, b in zip(it, q, strict=True))
     b, hw = METHOD_ERROR[FALLBACK_PRESET]
     fft_best_ratio = (1 + b + hw) / (1 + b - hw)  # the fallback's interval with no noise at all
     for r in routes:
@@ -340,7 +386,7 @@ def estimate_context_free(
             f0, f1 = r.flat
             r.peak_mm = 1e3 * excursions(r.disp, f0, f1).down_m
             continue
-        _propagate(r, sets, seed)
+        _propagate(r, surrogates, count)
     # 5) choice
     chosen = min(routes, key=_ratio_key) if route == "auto" else routes[0]
     qb = next((r for r in routes if r.name == QUIET_BASELINE), None)

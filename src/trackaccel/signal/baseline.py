@@ -215,6 +215,67 @@ class QuietBaselinePlan:
         return (disp[0] if one else disp), info
 
 
+class PiecewiseQuietBaselinePlan:
+    """The quiet-baseline integration of a pass that comes to rest between its ends.
+
+    ``spans`` are the quiet stretches in order: before the first axle, every rest inside the
+    pass (between bogies or vehicles far enough apart: the at-rest datum of Milne et al. 2018
+    between the bogies), after the last axle. Each piece between two neighbouring stretches is
+    integrated by its own :class:`QuietBaselinePlan` with the sleeper at rest in both. The noise
+    a double integration accumulates grows with the length it runs unconstrained (about as its
+    1.5th power for white noise, faster for the tape's low-frequency noise), so splitting a
+    1.1 s pass at a rest in its middle cuts the noise floor several times. With two stretches
+    (no rest inside) this is :class:`QuietBaselinePlan`. Parameters as
+    :func:`quiet_baseline_integrate`.
+    """
+
+    def __init__(self, n: int, fs: float, spans, **plan_kw: Any) -> None:
+        sp = [(int(a), int(b)) for a, b in spans]
+        if len(sp) < 2:
+            raise ParameterError(f"a quiet-baseline integration needs at least two quiet stretches, got {len(sp)}")
+        for (a0, a1), (b0, b1) in zip(sp, sp[1:], strict=False):
+            if not (0 <= a0 < a1 <= b0 < b1 <= n):
+                raise ParameterError(f"quiet spans {a0}:{a1} and {b0}:{b1} must be ordered and lie inside the "
+                                     f"record (0:{n})")
+        self.n, self.fs, self.spans = n, float(fs), tuple(sp)
+        self.plans = [QuietBaselinePlan(n, fs, pair, **plan_kw) for pair in zip(sp, sp[1:], strict=False)]
+        self.section = (self.plans[0].section[0], self.plans[-1].section[1])
+        self.flat = (self.plans[0].flat[0], self.plans[-1].flat[1])
+        self.degree = self.plans[0].degree
+
+    def apply(self, acc: np.ndarray, keep_stages: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
+        """Displacement for ``acc`` of shape (n,) or (k, n): each piece over its own section, the
+        pieces' mean where two overlap (an inner rest, where both hold the sleeper at rest); zero
+        outside the section."""
+        if len(self.plans) == 1:
+            return self.plans[0].apply(acc, keep_stages=keep_stages)
+        a = np.asarray(acc, dtype=float)
+        disp = np.zeros(np.atleast_2d(a).shape)
+        wsum = np.zeros(self.n)
+        qrms, vrms, cnt = 0.0, 0.0, 0
+        for i, plan in enumerate(self.plans):
+            d, info = plan.apply(a)
+            d = np.atleast_2d(d)
+            (l0, _), (_, r1) = plan.spans
+            lo = plan.section[0] if i == 0 else max(l0, plan.section[0])
+            hi = plan.section[1] if i == len(self.plans) - 1 else min(r1, plan.section[1])
+            disp[:, lo:hi] += d[:, lo:hi]
+            wsum[lo:hi] += 1.0
+            k = plan.rows.size
+            qrms += info["quiet_rms_m"] ** 2 * k
+            vrms += info["quiet_vel_rms_m_s"] ** 2 * k
+            cnt += k
+        disp /= np.maximum(wsum, 1.0)
+        out: dict[str, Any] = {
+            "nfft": None, "window": self.section, "flat": self.flat, "degree": self.degree,
+            "quiet_spans": [list(x) for x in self.spans], "pieces": len(self.plans),
+            "quiet_rms_m": float(np.sqrt(qrms / cnt)), "quiet_vel_rms_m_s": float(np.sqrt(vrms / cnt)),
+            "sensor_highpass": list(self.plans[0].sensor_highpass) if self.plans[0].sensor_highpass else None,
+            "hum_hz": self.plans[0].hum_hz,
+        }
+        return (disp[0] if a.ndim == 1 else disp), out
+
+
 def quiet_baseline_integrate(
     acc: np.ndarray,
     fs: float,

@@ -41,6 +41,7 @@ displacement). Welch, P. D. (1967), IEEE Trans. Audio Electroacoust. 15(2) (the 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,6 +71,9 @@ class QuietSpans:
         RMS of the band-passed acceleration at rest [input units].
     threshold : float
         Envelope level above which the record counts as active.
+    rests : tuple of (int, int)
+        Stretches inside the pass where the sleeper is at rest again (between bogies or vehicles
+        far enough apart), in order, each at least ``min_rest_s`` long after its margins.
     """
 
     before: Span | None
@@ -77,6 +81,7 @@ class QuietSpans:
     active: Span | None
     noise_band_rms: float
     threshold: float
+    rests: tuple[Span, ...] = ()
 
     @property
     def both(self) -> bool:
@@ -127,7 +132,8 @@ def band_envelope(acc: np.ndarray, fs: float, band: tuple[float, float] = DETECT
 
 def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = DETECT_BAND_HZ,
                      win_s: float = 0.05, k: float = 4.0, margin_s: float | None = None,
-                     min_quiet_s: float = 0.05, rest_level: float = 2e-3) -> QuietSpans:
+                     min_quiet_s: float = 0.05, rest_level: float = 2e-3,
+                     min_rest_s: float = 0.05) -> QuietSpans:
     """The quiet stretches before the first axle and after the last (see the module docstring).
 
     Parameters
@@ -150,6 +156,9 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
         Envelope level, relative to its largest value, below which the sleeper counts as at
         rest (2e-3: the basin's displacement decays with the same exponential as its
         acceleration, so the rest of the deflection there is ~0.2 % of its peak).
+    min_rest_s : float [s]
+        Shortest rest inside the pass that counts (after a margin on each side, measured on its
+        own flanks as for the outer stretches): the at-rest datum between bogies or vehicles.
 
     Returns
     -------
@@ -197,7 +206,32 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     a0 = last + ma
     before = (0, b1) if b1 >= q_min else None
     after = (a0, n) if n - a0 >= q_min else None
-    return QuietSpans(before, after, (first, last), sigma, thr)
+    rests = _interior_rests(env, idx, thr, floor, env_max, fs, margin_s, win_s, int(round(min_rest_s * fs)))
+    return QuietSpans(before, after, (first, last), sigma, thr, rests)
+
+
+def _interior_rests(env: np.ndarray, idx: np.ndarray, thr: float, floor: float, env_max: float, fs: float,
+                    margin_s: float | None, win_s: float, min_len: int) -> tuple[Span, ...]:
+    """Gaps in the activity ``idx`` (samples above ``thr``) that stay at rest after a margin on
+    each side (from that flank's own decay, as :func:`_flank_margin`), at least ``min_len`` long."""
+    if idx.size < 2:
+        return ()
+    jumps = np.flatnonzero(np.diff(idx) > 1)
+    out: list[Span] = []
+    for j in jumps:
+        g0, g1 = int(idx[j]) + 1, int(idx[j + 1])  # the gap: [g0, g1) below the threshold
+        if g1 - g0 < min_len:
+            continue
+        if margin_s is None:
+            ml = _flank_margin(env[g0 - 1::-1], thr, floor, env_max, fs)  # the flank before, into its pass
+            mr = _flank_margin(env[g1:], thr, floor, env_max, fs)
+        else:
+            ml = mr = float(margin_s)
+        r0 = g0 + int(round(max(ml, 0.5 * win_s) * fs))
+        r1 = g1 - int(round(max(mr, 0.5 * win_s) * fs))
+        if r1 - r0 >= min_len:
+            out.append((r0, r1))
+    return tuple(out)
 
 
 def _flank_margin(env_side: np.ndarray, thr: float, floor: float, env_max: float, fs: float,
@@ -333,21 +367,57 @@ def psd_on_grid(est: NoiseEstimate, f: np.ndarray, flat_below_hz: float | None =
     return out
 
 
+def _surrogate_amplitudes(est: NoiseEstimate, n: int, fs: float, flat_below_hz: float | None) -> np.ndarray:
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    amp = np.sqrt(n * fs * psd_on_grid(est, f, flat_below_hz) / 4.0)
+    amp[0] = 0.0
+    if n % 2 == 0:
+        amp[-1] *= math.sqrt(2.0)  # the Nyquist bin is real
+    return amp
+
+
+def _skip_normals(rng: np.random.Generator, count: int, chunk: int = 1 << 20) -> None:
+    """Advance ``rng`` past ``count`` standard normals (drawn and dropped in bounded chunks: the
+    ziggurat consumes a variable number of raw draws, so the stream cannot be jumped)."""
+    while count > 0:
+        k = min(chunk, count)
+        rng.standard_normal(k)
+        count -= k
+
+
+def iter_noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, seed: int | np.random.SeedSequence,
+                          flat_below_hz: float | None = None) -> Iterator[np.ndarray]:
+    """The rows of :func:`noise_surrogates`, bit for bit, one at a time (memory of one record).
+
+    The batch draws every real part first (``count`` x bins), then every imaginary part; here one
+    generator walks the real parts and a second one, from the same seed and advanced past them,
+    the imaginary parts, so row ``i`` is the batch's row ``i``.
+    """
+    amp = _surrogate_amplitudes(est, n, fs, flat_below_hz)
+    nb = amp.size
+    seed_v = seed if isinstance(seed, np.random.SeedSequence) else int(seed)
+    rng_re = np.random.default_rng(seed_v)
+    rng_im = np.random.default_rng(seed_v)
+    _skip_normals(rng_im, int(count) * nb)
+    for _ in range(int(count)):
+        g = rng_re.standard_normal(nb) + 1j * rng_im.standard_normal(nb)
+        if n % 2 == 0:
+            g[-1] = g[-1].real
+        yield np.fft.irfft(amp * g, n)
+
+
 def noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, seed: int | np.random.SeedSequence,
                      flat_below_hz: float | None = None) -> np.ndarray:
     """``count`` Gaussian noise records of ``n`` samples with the measured spectrum (random phases).
 
     Each Fourier coefficient is ``sqrt(n fs S(f) / 4) (g1 + i g2)`` with g standard normal, so
     ``E[x^2] = int S df``; ``S`` from :func:`psd_on_grid`; the DC bin is zero (an offset is a
-    baseline, not noise). Returns an array of shape (count, n).
+    baseline, not noise). Returns an array of shape (count, n): ``count`` x ``n`` x 8 bytes; for a
+    long record use :func:`iter_noise_surrogates` (the same rows, one at a time).
     """
     rng = np.random.default_rng(seed)
-    f = np.fft.rfftfreq(n, 1.0 / fs)
-    amp = np.sqrt(n * fs * psd_on_grid(est, f, flat_below_hz) / 4.0)
-    amp[0] = 0.0
-    if n % 2 == 0:
-        amp[-1] *= math.sqrt(2.0)  # the Nyquist bin is real
-    g = rng.standard_normal((count, f.size)) + 1j * rng.standard_normal((count, f.size))
+    amp = _surrogate_amplitudes(est, n, fs, flat_below_hz)
+    g = rng.standard_normal((count, amp.size)) + 1j * rng.standard_normal((count, amp.size))
     if n % 2 == 0:
         g[:, -1] = g[:, -1].real
     return np.fft.irfft(amp * g, n, axis=1)
@@ -373,6 +443,17 @@ def quantisation_step(x: np.ndarray, max_codes: int = 1 << 20) -> float | None:
     return step
 
 
+def iter_quantisation_surrogates(x: np.ndarray, fs: float, step: float, count: int,
+                                 seed: int | np.random.SeedSequence, smooth_hz: float = 30.0) -> Iterator[np.ndarray]:
+    """The rows of :func:`quantisation_surrogates`, bit for bit, one at a time."""
+    rng = np.random.default_rng(seed)
+    sos = sps.butter(4, smooth_hz, btype="lowpass", fs=fs, output="sos")
+    s = sps.sosfiltfilt(sos, np.asarray(x, dtype=float))
+    for _ in range(int(count)):
+        u = rng.uniform(0.0, step)
+        yield np.rint((s - u) / step) * step + u - s
+
+
 def quantisation_surrogates(x: np.ndarray, fs: float, step: float, count: int,
                             seed: int | np.random.SeedSequence, smooth_hz: float = 30.0) -> np.ndarray:
     """Realisations of the digitiser's error on this record when it is not dithered by noise.
@@ -381,13 +462,6 @@ def quantisation_surrogates(x: np.ndarray, fs: float, step: float, count: int,
     staircase, not white noise) and double integration turns it into displacement. The record
     low-passed to ``smooth_hz`` (zero phase) stands in for the signal; it is re-quantised on grids
     shifted by a random fraction of the step, and the error against it is returned, shape
-    (count, n).
+    (count, n) (:func:`iter_quantisation_surrogates`: one at a time).
     """
-    rng = np.random.default_rng(seed)
-    sos = sps.butter(4, smooth_hz, btype="lowpass", fs=fs, output="sos")
-    s = sps.sosfiltfilt(sos, np.asarray(x, dtype=float))
-    out = np.empty((count, s.size))
-    for i in range(count):
-        u = rng.uniform(0.0, step)
-        out[i] = np.rint((s - u) / step) * step + u - s
-    return out
+    return np.array(list(iter_quantisation_surrogates(x, fs, step, count, seed, smooth_hz))).reshape(int(count), -1)

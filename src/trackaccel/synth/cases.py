@@ -250,6 +250,44 @@ def _defect(site: int):
     return DefectParams(name=f"site{site}") if site in (1, 2, 4) else DefectParams(name="none")
 
 
+#: Length of the taper that brings the model's response to rest at each end of its
+#: run [s] (:func:`taper_to_rest`).
+TAPER_S = 0.03
+
+
+def taper_to_rest(t: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray,
+                  taper_s: float = TAPER_S) -> tuple[np.ndarray, np.ndarray]:
+    """(displacement, acceleration) brought to rest at both ends of a finite model run, consistently.
+
+    The model runs over a finite stretch of track: when its run ends the sleeper still moves (on
+    the study's runs about 2 mm/s and 1 m/s^2 of ringing with the bogie about 5 m past, 0.001-0.02
+    mm of displacement). Cutting the series there leaves an acceleration that does not integrate
+    to the displacement it is paired with: the lost velocity step is a ramp of ~1 mm per second
+    of record in the double integral, which no real sleeper (at rest after the train) has. Here
+    the displacement is multiplied by ``w`` (1 in the middle, a quintic smoothstep to 0 over
+    ``taper_s`` at each end, continuous to its second derivative so a sampled integration sees
+    no step) and the acceleration is its exact second derivative, ``w a + 2 w' v
+    + w'' d``: the pair stays consistent and both are at rest at the ends. The peak (mid-run) is
+    untouched.
+    """
+    n = t.size
+    k = int(round(taper_s / (t[1] - t[0]))) if n > 1 else 0
+    if k < 2 or 2 * k > n:
+        return disp, acc
+    dt = float(t[1] - t[0])
+    T = k * dt
+    u = np.arange(k) * dt  # time from the end [s]
+    w = np.ones(n)
+    dw = np.zeros(n)
+    d2w = np.zeros(n)
+    s = u / T  # the quintic smoothstep: value, slope and curvature continuous at both joins
+    ramp, dramp, d2ramp = (s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2 / T,
+                           60 * s * (1 - s) * (1 - 2 * s) / T**2)
+    w[:k], dw[:k], d2w[:k] = ramp, dramp, d2ramp
+    w[n - k:], dw[n - k:], d2w[n - k:] = ramp[::-1], -dramp[::-1], d2ramp[::-1]
+    return w * disp, w * acc + 2 * dw * vel + d2w * disp
+
+
 @functools.lru_cache(maxsize=128)
 def _simulate(vehicle, track, speed_kmh: float, site: int, fs: float = FS):
     """One model run: (t [s] from the bogie centre over the sleeper, displacement DOWN [m],
@@ -262,9 +300,10 @@ def _simulate(vehicle, track, speed_kmh: float, site: int, fs: float = FS):
     t_c = t_m[0] + (x_sleeper - vehicle.axs / 2 - params.run.start_bay * track.spacing) / v
     t_rel = t_m - t_c
     t = np.arange(math.ceil(t_rel[0] * fs), math.floor(t_rel[-1] * fs) + 1) / fs
-    acc = CubicSpline(t_rel, v_m).derivative()(t)  # the velocity's spline: its derivative
+    vel_s = CubicSpline(t_rel, v_m)  # the velocity's spline: its derivative is the acceleration
     disp = np.interp(t, t_rel, d_m)
     disp = disp - disp[0]
+    disp, acc = taper_to_rest(t, disp, vel_s(t), vel_s.derivative()(t))
     for a in (t, disp, acc):
         a.setflags(write=False)
     return t, disp, acc, int(res.report_sleeper), int(res.defect_rail)
