@@ -19,10 +19,12 @@ What it does with one record (:func:`estimate_context_free`):
    largest excursions near the estimate's peak bound what the noise can have done to it. With
    the route's own bias and spread measured on noise-free synthetic passes
    (:data:`METHOD_ERROR`) this gives the 95 % interval of the true peak (see :func:`_propagate`).
-5. **The choice**: the route with the narrower interval (``hi / lo``). The quiet-baseline route is
-   unbiased and wins wherever its noise floor is small against the signal; ``fft-5hz`` keeps about
-   half the peak (biased, stable) and is chosen only when the noise makes the integration
-   meaningless, or the record has no quiet stretch on one side; ``reason`` and ``caveat`` say so.
+5. **The choice**: the quiet-baseline route, held at rest before, after and in every rest inside
+   the pass (between bogies or vehicles far enough apart), unless the record's noise makes its
+   integration meaningless: its 95 % interval reaches 0 or spans more than
+   :data:`MEANINGLESS_RATIO`. Only then, or when the record has no quiet stretch on one side, the
+   high-pass route ``fft-5hz`` (biased: it keeps about a third of the peak, stable); ``reason``
+   and ``caveat`` say so.
 
 Nothing is registered globally: the estimate layer calls these functions directly.
 """
@@ -77,6 +79,15 @@ QUIET_BASELINE = "quiet-baseline"
 FALLBACK_PRESET = "fft-5hz"
 #: An interval wider than this (hi / lo) says little: the caveat says so.
 WIDE_RATIO = 2.0
+#: The quiet-baseline route is used unless the record's noise rivals the peak: its 95 % interval
+#: reaches 0 (the noise alone can make the peak) or spans more than this factor (hi / lo). Chosen
+#: on the matrix records (docs/accuracy.md "Context-free route: the fallback rule"): at
+#: ``quiet-tape`` the route's error stays below the high-pass route's (-65 %) up to widths of 5-6;
+#: at ``fm-tape`` widths of 4.6-8 already go with errors of 130-3400 % (the tape's flutter is not
+#: in the quiet stretches, so the noise there understates what the pass carries). The previous
+#: rule (the narrower interval wins, about 2.6-3.3 for fft-5hz) fell back on half the
+#: ``quiet-tape`` records.
+MEANINGLESS_RATIO = 4.0
 
 
 @dataclass(frozen=True)
@@ -245,9 +256,12 @@ def _quietest_pieces_noise(x: np.ndarray, fs: float) -> NoiseEstimate | None:
         return None
 
 
-def _ratio_key(r: _Route) -> tuple[float, int]:
-    """Narrower interval first; on a tie (both reach 0) the stable high-pass route."""
-    return (math.inf if r.ratio is None else r.ratio, 0 if r.name == FALLBACK_PRESET else 1)
+def _meaningful(r: _Route) -> bool:
+    """True unless the noise rivals the route's peak: its 95 % interval reaches 0 or spans more
+    than :data:`MEANINGLESS_RATIO` (a route whose noise was not propagated counts as meaningful)."""
+    if r.interval is None:
+        return True
+    return r.ratio is not None and r.ratio <= MEANINGLESS_RATIO
 
 
 def estimate_context_free(
@@ -377,18 +391,23 @@ def estimate_context_free(
                 return it
             q = iter_quantisation_surrogates(x, fs, float(step), count, np.random.SeedSequence([int(seed), 11]))
             return (a + b for a, b in zip(it, q, strict=True))
-    b, hw = METHOD_ERROR[FALLBACK_PRESET]
-    fft_best_ratio = (1 + b + hw) / (1 + b - hw)  # the fallback's interval with no noise at all
+    qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
+    if qb is not None:
+        _propagate(qb, surrogates, count)
     for r in routes:
-        if (route == "auto" and r.name == FALLBACK_PRESET and routes[0].name == QUIET_BASELINE
-                and routes[0].ratio is not None and routes[0].ratio <= fft_best_ratio):
-            # noise only widens the fallback's interval: it cannot win, spare its propagation
+        if r is qb:
+            continue
+        if route == "auto" and qb is not None and _meaningful(qb):
+            # the quiet-baseline route is taken: the fallback's peak is reported, its noise spared
             f0, f1 = r.flat
             r.peak_mm = 1e3 * excursions(r.disp, f0, f1).down_m
             continue
         _propagate(r, surrogates, count)
-    # 5) choice
-    chosen = min(routes, key=_ratio_key) if route == "auto" else routes[0]
+    # 5) choice: the quiet-baseline route unless the noise makes its integration meaningless
+    if route != "auto":
+        chosen = routes[0]
+    else:
+        chosen = qb if qb is not None and _meaningful(qb) else routes[-1]
     qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
     if chosen.name == QUIET_BASELINE:
         if chosen.floor_mm is None:
@@ -405,9 +424,9 @@ def estimate_context_free(
             reason = f"no quiet stretch {side} the pass: integration with the sleeper at rest is not possible"
         else:
             reason = (f"the record's noise floor with the quiet-baseline route ({qb.floor_mm or 0:.3g} mm, peak "
-                      f"{qb.peak_mm:.3g} mm) makes its integration meaningless (interval ratio "
-                      f"{'inf' if qb.ratio is None else f'{qb.ratio:.3g}'} against "
-                      f"{'inf' if chosen.ratio is None else f'{chosen.ratio:.3g}'})")
+                      f"{qb.peak_mm:.3g} mm) makes its integration meaningless: its 95 % interval "
+                      f"{'reaches 0' if qb.ratio is None else f'spans a factor of {qb.ratio:.3g}'} "
+                      f"(at most {MEANINGLESS_RATIO:g} is used)")
         b, _hw = METHOD_ERROR[FALLBACK_PRESET]
         caveat = (f"context-free high-pass route (fft-5hz): {reason}; it keeps about {100 * (1 + b):.0f} % of the "
                   f"true peak")
