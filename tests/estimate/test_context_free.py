@@ -142,3 +142,79 @@ def test_interval_covers_held_out_truth_at_every_noise_level(level):
         lo, hi = e.peak_interval_mm
         cover.append(lo <= tp <= hi)
     assert sum(cover) >= 9, cover
+
+
+def _long_quiet_tape_record(seconds: float):
+    """A bogie every 1.25 s through the quiet-tape chain for ``seconds`` (a long record)."""
+    ch = chain_level("quiet-tape")
+    acc, _, _ = single_pass(1, "gm", 100, 505, ch)
+    k = int(np.ceil(seconds / 1.25))
+    return np.tile(acc, k), ch
+
+
+def test_streamed_propagation_gives_the_kept_answers(monkeypatch):
+    import trackaccel.estimate.context_free as cf
+
+    # the two passes over the surrogates (floor, then region maxima) either keep the first pass's
+    # outputs or make the same surrogates again: the answers must agree to rounding (the floor's
+    # sum runs in the same order; 1e-12 relative)
+    ch = chain_level("quiet-tape")
+    acc, _, _ = single_pass(3, "aqmh4228", 90, 506, ch)
+    kept = estimate_context_free(acc, FS, n_surrogates=8, route="quiet-baseline")
+    monkeypatch.setattr(cf, "KEEP_OUTPUTS_BYTES", 0)
+    streamed = estimate_context_free(acc, FS, n_surrogates=8, route="quiet-baseline")
+    assert streamed.noise_floor_mm == pytest.approx(kept.noise_floor_mm, rel=1e-12)
+    np.testing.assert_allclose(streamed.peak_interval_mm, kept.peak_interval_mm, rtol=1e-12)
+
+
+def test_memory_of_a_long_record_is_a_few_copies_of_it(monkeypatch):
+    import tracemalloc
+
+    import trackaccel.estimate.context_free as cf
+    import trackaccel.signal.baseline as bl
+
+    # issue 11: the route used to hold its 24 noise surrogates and their 24 outputs at once
+    # ((24 + 24) x N x 8 bytes at least: 48 N x 8 and more for the batched integration); it now
+    # makes and runs them one at a time and builds long bases in chunks. The budgets that let a
+    # short record keep them are set to 0 here, and the chunks (a fixed few MB, 80 % of this
+    # record) to 2048 samples, so this 2.5 s record behaves as a 10-minute one. Measured peak:
+    # about 16-18 N x 8 bytes (the detector's band-pass and envelope; the FFT route's padded
+    # transform while a surrogate runs through it); 24 N x 8 fails on the old code by a factor
+    # of two at least.
+    import trackaccel.signal.noise as nz
+
+    acc, ch = _long_quiet_tape_record(2.5)
+    monkeypatch.setattr(cf, "KEEP_OUTPUTS_BYTES", 0)
+    monkeypatch.setattr(bl, "BASIS_BYTES", 0)
+    monkeypatch.setattr(bl, "CHUNK", 2048)
+    monkeypatch.setattr(nz, "HUM_CHUNK", 2048)
+    tracemalloc.start()
+    try:
+        e = estimate_context_free(acc, FS, factor=ch.true_factor)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert e.peak_interval_mm is not None
+    assert peak < 24 * acc.size * 8, peak / (acc.size * 8)
+
+
+def test_the_quiet_baseline_is_kept_until_the_noise_rivals_the_peak():
+    import trackaccel.estimate.context_free as cf
+
+    # at quiet-tape a single bogie's quiet-baseline interval spans well under a factor of 4: the
+    # route is kept even where fft-5hz's noise-free interval (about 2.6) would be "narrower";
+    # with the threshold below its measured width the same record falls back and says why
+    ch = chain_level("quiet-tape")
+    acc, _, tp = single_pass(1, "aqmh4228", 80, 507, ch)
+    e = estimate_context_free(acc, FS, factor=ch.true_factor)
+    assert e.method == "quiet-baseline"
+    assert e.interval_width_ratio is not None and e.interval_width_ratio <= cf.MEANINGLESS_RATIO
+    lo, hi = e.peak_interval_mm
+    assert lo <= tp <= hi
+    old = cf.MEANINGLESS_RATIO
+    try:
+        cf.MEANINGLESS_RATIO = 0.99 * e.interval_width_ratio
+        f = estimate_context_free(acc, FS, factor=ch.true_factor)
+    finally:
+        cf.MEANINGLESS_RATIO = old
+    assert f.method == "fft-5hz" and "meaningless" in f.reason and "spans a factor" in f.reason

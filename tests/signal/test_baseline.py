@@ -103,3 +103,50 @@ def test_bad_spans_are_refused():
         quiet_baseline_integrate(am, FS, ((30000, 40000), (0, 1000)))
     with pytest.raises(ParameterError, match="too short"):
         quiet_baseline_integrate(am, FS, ((0, 3), (39990, 40000)))
+
+
+def test_chunked_bases_give_the_same_displacement():
+    import trackaccel.signal.baseline as bl
+
+    # a long section's bases are made chunk by chunk (bounded memory); the answer must be the
+    # whole-basis one to rounding (normal equations summed in another order: 1e-9 relative)
+    am, _, spans = distorted(1.25)
+    d0, _ = QuietBaselinePlan(am.size, FS, spans, sensor_highpass=(0.5, 1), keep_basis=True).apply(am)
+    old = bl.CHUNK
+    try:
+        bl.CHUNK = 999
+        d1, _ = QuietBaselinePlan(am.size, FS, spans, sensor_highpass=(0.5, 1), keep_basis=False).apply(am)
+    finally:
+        bl.CHUNK = old
+    assert np.max(np.abs(d1 - d0)) < 1e-9 * np.max(np.abs(d0))
+
+
+def test_piecewise_plan_holds_the_rest_between_two_pulses():
+    from trackaccel.signal.baseline import PiecewiseQuietBaselinePlan
+
+    # two analytic pulses with 0.5 s of rest between them, through the roll-off, drift, offset
+    # and hum of ``distorted``; the rest in the middle held as a third quiet stretch
+    n = int(2.0 * FS)
+    t0a, t0b = 0.3, 1.1
+    t, _, aa = pulse(n, t0a)
+    _, _, ab = pulse(n, t0b)
+    a = aa + ab
+    sos = sps.butter(1, 0.5, btype="highpass", fs=FS, output="sos")
+    am = sps.sosfilt(sos, a) + 1.0 * np.sin(2 * np.pi * 0.3 * t + 0.7) + 5.0 + 0.5 * np.sin(2 * np.pi * 50 * t)
+    before, rest, after = (0, int(t0a * FS)), (int((t0a + T) * FS) + 1, int(t0b * FS)), (int((t0b + T) * FS) + 1, n)
+    kw = dict(sensor_highpass=(0.5, 1))
+    dp, info = PiecewiseQuietBaselinePlan(n, FS, [before, rest, after], **kw).apply(am)
+    assert info["pieces"] == 2
+    # exact model, no noise: each pulse to 2 % (the bound; measured 0.01 %)
+    for t0 in (t0a, t0b):
+        i0, i1 = int(t0 * FS), int((t0 + T) * FS)
+        assert -dp[i0:i1].min() == pytest.approx(A, rel=0.02)
+    # white noise alone: the pieces accumulate less of it than one integration over the whole
+    # pass (the noise a double integration gathers grows with the unconstrained length, ~L^1.5;
+    # two halves of 0.8 s against 1.4 s: about half; 0.8 bounds it)
+    rng = np.random.default_rng(8)
+    nz = rng.normal(0.0, 0.5, (6, n))
+    one = QuietBaselinePlan(n, FS, (before, after), **kw).apply(nz)[0]
+    two = PiecewiseQuietBaselinePlan(n, FS, [before, rest, after], **kw).apply(nz)[0]
+    f0, f1 = before[1], after[0]
+    assert np.sqrt(np.mean(two[:, f0:f1] ** 2)) < 0.8 * np.sqrt(np.mean(one[:, f0:f1] ** 2))

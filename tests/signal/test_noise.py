@@ -109,3 +109,65 @@ def test_pure_noise_has_no_pass_and_bad_spans_are_refused():
     assert find_quiet_spans(x, FS).active is None
     with pytest.raises(ParameterError):
         measure_noise(x, FS, [(0, 10)])
+
+
+def test_streamed_surrogates_are_the_batch_rows_bit_for_bit():
+    from trackaccel.signal.noise import (
+        iter_noise_surrogates,
+        iter_quantisation_surrogates,
+        quantisation_surrogates,
+    )
+
+    # one record at a time (bounded memory on a long record) must be the same records as the
+    # batch, bit for bit, so the seeded answers do not change; even and odd lengths (the Nyquist bin)
+    rng = np.random.default_rng(4)
+    x = rng.normal(0.0, 0.1, 4000)
+    est = measure_noise(x, FS, [(0, 4000)])
+    for n in (3000, 3001):
+        batch = noise_surrogates(est, n, FS, 5, np.random.SeedSequence([7, 10]))
+        rows = np.array(list(iter_noise_surrogates(est, n, FS, 5, np.random.SeedSequence([7, 10]))))
+        np.testing.assert_array_equal(rows, batch)
+    step = 0.01
+    q = np.rint(np.sin(np.arange(4000) / 300) / step) * step
+    batch = quantisation_surrogates(q, FS, step, 4, 3)
+    np.testing.assert_array_equal(np.array(list(iter_quantisation_surrogates(q, FS, step, 4, 3))), batch)
+
+
+def test_hum_fitted_in_chunks_is_removed_from_a_quiet_record():
+    from trackaccel.signal.noise import _remove_hum
+
+    # 50/100/150 Hz hum of known amplitude on white noise, fitted over every other 1000-sample
+    # block and removed chunk by chunk: what remains is the noise (the fit's own error on 8000
+    # samples is ~sigma sqrt(6 / 8000) = 3 % of sigma; 10 % bounds it)
+    rng = np.random.default_rng(5)
+    t = np.arange(16000) / FS
+    noise = rng.normal(0.0, 0.2, t.size)
+    hum = 1.0 * np.sin(2 * np.pi * 50 * t + 0.3) + 0.4 * np.cos(2 * np.pi * 100 * t) + 0.2 * np.sin(2 * np.pi * 150 * t)
+    rows = (np.arange(t.size) // 1000) % 2 == 0
+    out = _remove_hum(noise + hum + 3.0, FS, [50.0, 100.0, 150.0], rows, chunk=700)
+    resid = out - 3.0 - noise
+    assert np.std(resid) < 0.1 * 0.2
+
+
+def test_rest_between_two_bogies_is_found_and_none_inside_one():
+    # two bogies of a vehicle far apart (0.6 s between their centres at 60 km/h: 10 m) leave the
+    # sleeper at rest between them; two close ones (0.12 s) do not
+    ch = chain_preset("quiet-tape")
+    r = bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, FS, "beam")
+    for gap_s, want in ((0.6, True), (0.12, False)):
+        n = int(2.2 * FS)
+        t = np.arange(n) / FS
+        acc = np.zeros(n)
+        for tc in (0.7, 0.7 + gap_s):
+            acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+        out = measure(np.r_[np.zeros(int(FS)), acc], ch, np.random.SeedSequence([3, 1]))
+        v = out.volts[int(FS):]
+        qs = find_quiet_spans((v - np.median(v[:3200])) * ch.true_factor, FS)
+        assert qs.both
+        if want:
+            assert len(qs.rests) == 1, qs
+            a, b = qs.rests[0]
+            # inside the gap between the two pulses, where the beam's response has decayed
+            assert 0.7 * FS < a < b < (0.7 + gap_s) * FS
+        else:
+            assert qs.rests == (), qs

@@ -75,6 +75,11 @@ Span = tuple[int, int]
 #: Default degree of the displacement baseline polynomial (see step 5 of the module docstring;
 #: chosen on the analytic pulse with drift, docs/accuracy.md "Context-free route").
 DEFAULT_DEGREE = 7
+#: A plan keeps its bases (hum sines, Legendre polynomials and their derivatives) over the whole
+#: section up to this many bytes; beyond it they are made in chunks of :data:`CHUNK` samples when
+#: used, so a long record costs a few copies of itself, not 26.
+BASIS_BYTES = 64 << 20
+CHUNK = 1 << 16
 
 
 def inverse_highpass_sos(fs: float, corner_hz: float, order: int) -> np.ndarray:
@@ -110,13 +115,9 @@ def _check_spans(n: int, spans) -> tuple[Span, Span]:
     return (b0, b1), (a0, a1)
 
 
-def _pinv(A: np.ndarray) -> np.ndarray:
-    """Least-squares pseudo-inverse of a tall, well-conditioned matrix (few columns: Legendre
-    polynomials, sines) by the normal equations, column-scaled: much cheaper than an SVD."""
-    scale = np.sqrt(np.sum(A**2, axis=0))
-    scale[scale == 0] = 1.0
-    As = A / scale
-    return np.linalg.solve(As.T @ As, As.T) / scale[:, None]
+def basis_bytes(m: int, n_hum: int, degree: int) -> int:
+    """Bytes of a plan's bases kept over a section of ``m`` samples."""
+    return m * (2 * n_hum + 2 * (degree + 1)) * 8
 
 
 class QuietBaselinePlan:
@@ -131,7 +132,7 @@ class QuietBaselinePlan:
     def __init__(self, n: int, fs: float, spans: tuple[Span, Span], *,
                  sensor_highpass: tuple[float, int] | None = (1.0, 2), hum_hz: float | None = 50.0,
                  hum_harmonics: int = 5, degree: int = DEFAULT_DEGREE, context_s: float | None = None,
-                 velocity_weight: float | None = None) -> None:
+                 velocity_weight: float | None = None, keep_basis: bool | None = None) -> None:
         (b0, b1), (a0, a1) = _check_spans(n, spans)
         deg = int(degree)
         if not 1 <= deg <= 12:
@@ -151,30 +152,78 @@ class QuietBaselinePlan:
         self.inv_sos = (inverse_highpass_sos(fs, float(sensor_highpass[0]), int(sensor_highpass[1]))
                         if sensor_highpass else None)
         dt = 1.0 / fs
-        # hum: sines and cosines fitted on the quiet rows
-        t = np.arange(m) * dt
-        cols = []
-        if hum_hz:
-            for k in range(1, int(hum_harmonics) + 1):
-                if k * hum_hz >= fs / 2:
-                    break
-                cols += [np.sin(2 * np.pi * k * hum_hz * t), np.cos(2 * np.pi * k * hum_hz * t)]
-        self.H = np.column_stack(cols) if cols else None
-        self.H_pinv = _pinv(self.H[rows]) if self.H is not None else None
-        # baseline: Legendre polynomial in tt in [-1, 1] for displacement; its derivative for velocity
-        half = 0.5 * (m - 1) * dt
-        tt = np.linspace(-1.0, 1.0, m)
-        P = np.polynomial.legendre.legvander(tt, deg)
-        dP = np.zeros_like(P)
+        self.dt = dt
+        self.hum_freqs = ([k * hum_hz for k in range(1, int(hum_harmonics) + 1) if k * hum_hz < fs / 2]
+                          if hum_hz else [])
+        self.half = 0.5 * (m - 1) * dt
+        # d/dt of each Legendre polynomial in the same basis: column j holds legder(e_j) / half
+        self._dmat = np.zeros((deg + 1, deg + 1))
         for j in range(1, deg + 1):
-            c = np.zeros(deg + 1)
-            c[j] = 1.0
-            dP[:, j] = np.polynomial.legendre.legval(tt, np.polynomial.legendre.legder(c)) / half
+            e = np.zeros(deg + 1)
+            e[j] = 1.0
+            der = np.polynomial.legendre.legder(e)
+            self._dmat[: der.size, j] = der / self.half
         self.tau = (max(gap, 1) * dt / (2 * np.pi)) if velocity_weight is None else float(velocity_weight)
-        self.P, self.dP = P, dP
-        self.B_pinv = _pinv(np.vstack([P[rows], self.tau * dP[rows]]))
+        # the bases over the section: kept whole for a short section, made chunk by chunk for a long
+        # one (a 10-minute pass would otherwise hold 26 columns of the record's length)
+        self._whole: tuple[np.ndarray | None, np.ndarray, np.ndarray] | None = None
+        if keep_basis or (keep_basis is None and basis_bytes(m, len(self.hum_freqs), deg) <= BASIS_BYTES):
+            self._whole = self._make_basis(0, m)
+        # normal equations over the quiet rows (column-scaled when solved: see _solve)
+        nh = 2 * len(self.hum_freqs)
+        self._Ghum = np.zeros((nh, nh)) if nh else None
+        self._Gbase = np.zeros((deg + 1, deg + 1))
+        for i0, i1 in self._row_chunks():
+            H, P, dP = self._basis(i0, i1)
+            if H is not None and self._Ghum is not None:
+                self._Ghum += H.T @ H
+            self._Gbase += P.T @ P + self.tau**2 * (dP.T @ dP)
         # at rest: a straight line through the quiet stretches' mean displacement
-        self.tt, self.tb, self.ta = tt, tt[:qb].mean(), tt[qa:].mean()
+        tt = self._tt(0, m)
+        self.tb, self.ta = float(tt[:qb].mean()), float(tt[qa:].mean())
+
+    # -- bases ---------------------------------------------------------------------------------
+
+    def _tt(self, i0: int, i1: int) -> np.ndarray:
+        """Section time mapped to [-1, 1] (the Legendre basis's variable) at samples i0:i1."""
+        return -1.0 + 2.0 * np.arange(i0, i1) / max(self.m - 1, 1)
+
+    def _make_basis(self, i0: int, i1: int) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        H = None
+        if self.hum_freqs:
+            # harmonics by complex powers of the fundamental's phasor: one exp per sample, not ten
+            # sines (the chunked path makes these on every use)
+            z1 = np.exp(2j * np.pi * self.hum_hz * self.dt * np.arange(i0, i1))
+            H = np.empty((i1 - i0, 2 * len(self.hum_freqs)))
+            z = np.ones_like(z1)
+            for j in range(len(self.hum_freqs)):
+                z = z * z1
+                H[:, 2 * j], H[:, 2 * j + 1] = z.imag, z.real
+        tt = self._tt(i0, i1)
+        deg = self.degree
+        P = np.polynomial.legendre.legvander(tt, deg)
+        return H, P, P @ self._dmat
+
+    def _basis(self, i0: int, i1: int) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        if self._whole is not None:
+            H, P, dP = self._whole
+            return (None if H is None else H[i0:i1]), P[i0:i1], dP[i0:i1]
+        return self._make_basis(i0, i1)
+
+    def _chunks(self, a: int, b: int):
+        for i0 in range(a, b, CHUNK):
+            yield i0, min(b, i0 + CHUNK)
+
+    def _row_chunks(self):
+        yield from self._chunks(0, self.qb)
+        yield from self._chunks(self.qa, self.m)
+
+    @staticmethod
+    def _solve(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Least squares from normal equations, column-scaled (the basis columns differ in scale)."""
+        sc = np.sqrt(np.diag(G))
+        sc[sc == 0] = 1.0
+        return np.linalg.solve(G / np.outer(sc, sc), rhs / sc[:, None]) / sc[:, None]
 
     def apply(self, acc: np.ndarray, keep_stages: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
         """Displacement over the section for ``acc`` of shape (n,) or (k, n); zero outside."""
@@ -187,31 +236,48 @@ class QuietBaselinePlan:
         rows = self.rows
         y = X[:, s0:s1].copy()
         y -= y[:, rows].mean(axis=1, keepdims=True)
-        if self.H is not None and self.H_pinv is not None:
-            y -= (y[:, rows] @ self.H_pinv.T) @ self.H.T
+        if self._Ghum is not None:
+            rhs = sum(H.T @ y[:, i0:i1].T for (i0, i1) in self._row_chunks()
+                      for H in (self._basis(i0, i1)[0],))
+            ch = self._solve(self._Ghum, rhs)  # (columns, k)
+            for i0, i1 in self._chunks(0, self.m):
+                H = self._basis(i0, i1)[0]
+                y[:, i0:i1] -= (H @ ch).T
         a_true = sps.sosfilt(self.inv_sos, y, axis=1) if self.inv_sos is not None else y
-        dt = 1.0 / self.fs
-        v = cumulative_trapezoid(a_true, dx=dt, axis=1, initial=0.0)
-        d = cumulative_trapezoid(v, dx=dt, axis=1, initial=0.0)
-        coef = np.hstack([d[:, rows], self.tau * v[:, rows]]) @ self.B_pinv.T
-        d_c = d - coef @ self.P.T
-        v_c = v - coef @ self.dP.T
+        if not keep_stages and a_true is not y:
+            del y
+        v = cumulative_trapezoid(a_true, dx=self.dt, axis=1, initial=0.0)
+        if not keep_stages:
+            del a_true
+        d = cumulative_trapezoid(v, dx=self.dt, axis=1, initial=0.0)
+        if keep_stages:
+            raw_v, raw_d = v.copy(), d.copy()
+        rhs = 0.0
+        for i0, i1 in self._row_chunks():
+            _, P, dP = self._basis(i0, i1)
+            rhs = rhs + P.T @ d[:, i0:i1].T + self.tau**2 * (dP.T @ v[:, i0:i1].T)
+        coef = self._solve(self._Gbase, np.asarray(rhs))  # (deg + 1, k)
         qb, qa = self.qb, self.qa
-        mb, ma = d_c[:, :qb].mean(axis=1, keepdims=True), d_c[:, qa:].mean(axis=1, keepdims=True)
-        d_c -= mb + (ma - mb) * (self.tt - self.tb) / (self.ta - self.tb)
+        for i0, i1 in self._chunks(0, self.m):
+            _, P, dP = self._basis(i0, i1)
+            d[:, i0:i1] -= (P @ coef).T
+            v[:, i0:i1] -= (dP @ coef).T
+        mb, ma = d[:, :qb].mean(axis=1, keepdims=True), d[:, qa:].mean(axis=1, keepdims=True)
+        for i0, i1 in self._chunks(0, self.m):
+            d[:, i0:i1] -= mb + (ma - mb) * (self._tt(i0, i1) - self.tb) / (self.ta - self.tb)
         disp = np.zeros(X.shape)
-        disp[:, s0:s1] = d_c
+        disp[:, s0:s1] = d
         info: dict[str, Any] = {
             "nfft": None, "window": self.section, "flat": self.flat, "degree": self.degree,
             "quiet_spans": [list(s) for s in self.spans],
-            "quiet_rms_m": float(np.sqrt(np.mean(d_c[:, rows] ** 2))),
-            "quiet_vel_rms_m_s": float(np.sqrt(np.mean(v_c[:, rows] ** 2))),
+            "quiet_rms_m": float(np.sqrt(np.mean(d[:, rows] ** 2))),
+            "quiet_vel_rms_m_s": float(np.sqrt(np.mean(v[:, rows] ** 2))),
             "sensor_highpass": list(self.sensor_highpass) if self.sensor_highpass else None,
             "hum_hz": self.hum_hz,
         }
         if keep_stages and one:
-            info["stages"] = {"offset_hum_removed": y[0], "rolloff_undone": a_true[0], "raw_velocity": v[0],
-                              "raw_displacement": d[0], "velocity": v_c[0]}
+            info["stages"] = {"offset_hum_removed": y[0], "rolloff_undone": a_true[0], "raw_velocity": raw_v[0],
+                              "raw_displacement": raw_d[0], "velocity": v[0]}
         return (disp[0] if one else disp), info
 
 
@@ -238,7 +304,11 @@ class PiecewiseQuietBaselinePlan:
                 raise ParameterError(f"quiet spans {a0}:{a1} and {b0}:{b1} must be ordered and lie inside the "
                                      f"record (0:{n})")
         self.n, self.fs, self.spans = n, float(fs), tuple(sp)
-        self.plans = [QuietBaselinePlan(n, fs, pair, **plan_kw) for pair in zip(sp, sp[1:], strict=False)]
+        plans = [QuietBaselinePlan(n, fs, pair, keep_basis=False, **plan_kw) for pair in zip(sp, sp[1:], strict=False)]
+        # the pieces keep their bases only while all of them together fit in BASIS_BYTES
+        if sum(basis_bytes(p.m, len(p.hum_freqs), p.degree) for p in plans) <= BASIS_BYTES:
+            plans = [QuietBaselinePlan(n, fs, pair, keep_basis=True, **plan_kw) for pair in zip(sp, sp[1:], strict=False)]
+        self.plans = plans
         self.section = (self.plans[0].section[0], self.plans[-1].section[1])
         self.flat = (self.plans[0].flat[0], self.plans[-1].flat[1])
         self.degree = self.plans[0].degree

@@ -56,6 +56,9 @@ Span = tuple[int, int]
 #: Band of the detector and of the reported noise density [Hz].
 DETECT_BAND_HZ = (4.0, 30.0)
 DENSITY_BAND_HZ = (1.0, 30.0)
+#: Samples per chunk of the hum fit (:func:`band_envelope`): its columns cost a few MB, not
+#: copies of the record.
+HUM_CHUNK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -103,11 +106,7 @@ def band_envelope(acc: np.ndarray, fs: float, band: tuple[float, float] = DETECT
     """
     x = np.asarray(acc, dtype=float)
     if hum_hz:
-        t = np.arange(x.size) / fs
-        H = np.column_stack([f(2 * np.pi * k * hum_hz * t) for k in (1, 2, 3) if k * hum_hz < fs / 2
-                             for f in (np.sin, np.cos)])
-        r = slice(None) if hum_rows is None else np.asarray(hum_rows, bool)
-        x = x - H @ np.linalg.lstsq(H[r], (x - x.mean())[r], rcond=None)[0]
+        x = _remove_hum(x, fs, [k * hum_hz for k in (1, 2, 3) if k * hum_hz < fs / 2], hum_rows)
     lo, hi = band
     if not 0 < lo < hi < fs / 2:
         raise ParameterError(f"band must satisfy 0 < low < high < fs/2, got {band!r}")
@@ -130,10 +129,47 @@ def band_envelope(acc: np.ndarray, fs: float, band: tuple[float, float] = DETECT
     return bp, env
 
 
+def _remove_hum(x: np.ndarray, fs: float, freqs: list[float], rows: np.ndarray | None,
+                chunk: int | None = None) -> np.ndarray:
+    """``x`` less the sines and cosines at ``freqs`` fitted by least squares over ``rows`` (a
+    boolean mask; default every sample). Normal equations accumulated and the fit removed chunk by
+    chunk: memory of one copy of ``x`` however long (the columns over a 10-minute record would be
+    six copies)."""
+    if not freqs:
+        return x.copy()
+    chunk = HUM_CHUNK if chunk is None else int(chunk)
+    mean = float(x.mean())
+    k = 2 * len(freqs)
+    G = np.zeros((k, k))
+    rhs = np.zeros(k)
+
+    def basis(i0: int, i1: int) -> np.ndarray:
+        t = np.arange(i0, i1) / fs
+        return np.column_stack([f(2 * np.pi * fh * t) for fh in freqs for f in (np.sin, np.cos)])
+
+    mask = None if rows is None else np.asarray(rows, bool)
+    for i0 in range(0, x.size, chunk):
+        i1 = min(x.size, i0 + chunk)
+        H = basis(i0, i1)
+        y = x[i0:i1] - mean
+        if mask is not None:
+            H, y = H[mask[i0:i1]], y[mask[i0:i1]]
+        G += H.T @ H
+        rhs += H.T @ y
+    sc = np.sqrt(np.diag(G))
+    sc[sc == 0] = 1.0
+    coef = np.linalg.lstsq(G / np.outer(sc, sc), rhs / sc, rcond=None)[0] / sc
+    out = x.copy()
+    for i0 in range(0, x.size, chunk):
+        i1 = min(x.size, i0 + chunk)
+        out[i0:i1] -= basis(i0, i1) @ coef
+    return out
+
+
 def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = DETECT_BAND_HZ,
                      win_s: float = 0.05, k: float = 4.0, margin_s: float | None = None,
                      min_quiet_s: float = 0.05, rest_level: float = 2e-3,
-                     min_rest_s: float = 0.05) -> QuietSpans:
+                     min_rest_s: float = 0.05, inner_rest_level: float = 0.02) -> QuietSpans:
     """The quiet stretches before the first axle and after the last (see the module docstring).
 
     Parameters
@@ -159,6 +195,11 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     min_rest_s : float [s]
         Shortest rest inside the pass that counts (after a margin on each side, measured on its
         own flanks as for the outer stretches): the at-rest datum between bogies or vehicles.
+    inner_rest_level : float
+        ``rest_level`` of the rests inside the pass (2e-2): a rest there is held by the pieces on
+        both sides, and a datum off by 2 % of the peak costs less than the noise an integration
+        gathers over the whole pass (its floor is 10-25 % of the peak on a whole vehicle at
+        ``quiet-tape``); at 0.2 % the margins close every gap between a vehicle's bogies.
 
     Returns
     -------
@@ -206,7 +247,8 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     a0 = last + ma
     before = (0, b1) if b1 >= q_min else None
     after = (a0, n) if n - a0 >= q_min else None
-    rests = _interior_rests(env, idx, thr, floor, env_max, fs, margin_s, win_s, int(round(min_rest_s * fs)))
+    rests = _interior_rests(env, idx, thr, inner_rest_level * env_max, env_max, fs, margin_s, win_s,
+                            int(round(min_rest_s * fs)))
     return QuietSpans(before, after, (first, last), sigma, thr, rests)
 
 
