@@ -260,11 +260,17 @@ def test_quick_matrix_has_every_level_and_method():
         # a context-free method sees the same record with and without context
         if s["case_set"] == "in-model-no-context":
             assert s["mare"] == got[(s["noise"], "in-model", s["method"])]["mare"]
-    # physics: the inverse crime (beam templates on the beam truth) through the 24-bit chain,
-    # 44 dB below the FM tape in 2-30 Hz, recovered this record's peak to 1 % before the
-    # estimation layer's rewrite (speed fitted over +/-8 %, new stiffness grid); it now measures
-    # -3.9 % on this one record (cause not isolated: an open item of issue 10). 5 % bounds the
-    # fit's own speed/stiffness resolution; the thesis route loses most of the peak at every
+    # physics: the inverse crime (beam templates on the beam truth) through the 24-bit chain.
+    # It measures -3.9 % on this one record (under 1 % before the estimation layer's rewrite).
+    # The cause, measured: the fit places each bogie's template on its decimated grid (33
+    # samples, 1.03 ms at 32 kHz for the 30 Hz band top) and does not refine below it, so its
+    # error depends on where the true passing time falls on that grid. Without any noise or
+    # chain (the truth's own acceleration) the error is +1.9 / -3.1 / -1.2 / +0.1 % with the record
+    # shifted by 0 / 8 / 16 / 24 samples (fitted kb 32.8 / 38.3 / 36.1 / 34.7 MN/m against 35);
+    # the chain's 5 kHz tape low-pass (a 0.08 ms delay) moves the phase to -4.1 % (-7.3 % at
+    # `none`, whose 12-bit converter is not dithered). So 5 % bounds the grid-phase error of
+    # this record, not noise; a sub-sample refinement of the passing times in
+    # estimate/model_fit.py would remove it. The thesis route loses most of the peak at every
     # level (its 15 Hz high-pass removes the quasi-static deflection)
     assert got[("digital-24bit", "in-model", "model-fit")]["mare"] < 0.05
     for lv in LEVELS:
