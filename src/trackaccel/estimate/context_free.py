@@ -364,7 +364,8 @@ def estimate_context_free(
     routes: list[_Route] = []
     if qs.both and route in ("auto", QUIET_BASELINE):
         try:
-            spans = (qs.before, qs.after)
+            assert qs.before is not None and qs.after is not None  # qs.both
+            spans: tuple[tuple[int, int], tuple[int, int]] = (qs.before, qs.after)
             if refine and quiet_spans is None:
                 spans = refine_quiet_spans(x, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
             rests = [r for r in qs.rests if spans[0][1] < r[0] and r[1] < spans[1][0]] if use_rests else []
@@ -389,7 +390,8 @@ def estimate_context_free(
             it = iter_noise_surrogates(est_, m, fs, count, np.random.SeedSequence([int(seed), 10]))
             if not undithered:
                 return it
-            q = iter_quantisation_surrogates(x, fs, float(step), count, np.random.SeedSequence([int(seed), 11]))
+            assert step is not None  # undithered needs a step
+            q = iter_quantisation_surrogates(x, fs, step, count, np.random.SeedSequence([int(seed), 11]))
             return (a + b for a, b in zip(it, q, strict=True))
     qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
     if qb is not None:

@@ -193,7 +193,7 @@ class QuietBaselinePlan:
         if self.hum_freqs:
             # harmonics by complex powers of the fundamental's phasor: one exp per sample, not ten
             # sines (the chunked path makes these on every use)
-            z1 = np.exp(2j * np.pi * self.hum_hz * self.dt * np.arange(i0, i1))
+            z1 = np.exp(2j * np.pi * float(self.hum_freqs[0]) * self.dt * np.arange(i0, i1))
             H = np.empty((i1 - i0, 2 * len(self.hum_freqs)))
             z = np.ones_like(z1)
             for j in range(len(self.hum_freqs)):
@@ -237,11 +237,15 @@ class QuietBaselinePlan:
         y = X[:, s0:s1].copy()
         y -= y[:, rows].mean(axis=1, keepdims=True)
         if self._Ghum is not None:
-            rhs = sum(H.T @ y[:, i0:i1].T for (i0, i1) in self._row_chunks()
-                      for H in (self._basis(i0, i1)[0],))
-            ch = self._solve(self._Ghum, rhs)  # (columns, k)
+            rhs_h = np.zeros((self._Ghum.shape[0], y.shape[0]))
+            for i0, i1 in self._row_chunks():
+                H = self._basis(i0, i1)[0]
+                assert H is not None  # hum columns exist whenever _Ghum does
+                rhs_h += H.T @ y[:, i0:i1].T
+            ch = self._solve(self._Ghum, rhs_h)  # (columns, k)
             for i0, i1 in self._chunks(0, self.m):
                 H = self._basis(i0, i1)[0]
+                assert H is not None
                 y[:, i0:i1] -= (H @ ch).T
         a_true = sps.sosfilt(self.inv_sos, y, axis=1) if self.inv_sos is not None else y
         if not keep_stages and a_true is not y:
@@ -252,11 +256,11 @@ class QuietBaselinePlan:
         d = cumulative_trapezoid(v, dx=self.dt, axis=1, initial=0.0)
         if keep_stages:
             raw_v, raw_d = v.copy(), d.copy()
-        rhs = 0.0
+        rhs = np.zeros((self._Gbase.shape[0], d.shape[0]))
         for i0, i1 in self._row_chunks():
             _, P, dP = self._basis(i0, i1)
-            rhs = rhs + P.T @ d[:, i0:i1].T + self.tau**2 * (dP.T @ v[:, i0:i1].T)
-        coef = self._solve(self._Gbase, np.asarray(rhs))  # (deg + 1, k)
+            rhs += P.T @ d[:, i0:i1].T + self.tau**2 * (dP.T @ v[:, i0:i1].T)
+        coef = self._solve(self._Gbase, rhs)  # (deg + 1, k)
         qb, qa = self.qb, self.qa
         for i0, i1 in self._chunks(0, self.m):
             _, P, dP = self._basis(i0, i1)
@@ -322,7 +326,7 @@ class PiecewiseQuietBaselinePlan:
         a = np.asarray(acc, dtype=float)
         disp = np.zeros(np.atleast_2d(a).shape)
         wsum = np.zeros(self.n)
-        qrms, vrms, cnt = 0.0, 0.0, 0
+        qrms, vrms, cnt = 0.0, 0.0, 0.0
         for i, plan in enumerate(self.plans):
             d, info = plan.apply(a)
             d = np.atleast_2d(d)
