@@ -170,8 +170,9 @@ def _fft_route(acc: np.ndarray, fs: float, keep_stages: bool) -> _Route:
     mname, pname, p = resolve_params(None, FALLBACK_PRESET)
     func = METHODS[mname].func
     disp, info = func(acc, fs, window=None, keep_stages=keep_stages, **p)
-    sec = tuple(int(x) for x in info.get("window", (0, acc.size)))
-    flat = tuple(int(x) for x in info.get("flat", sec))
+    sec = info.get("window", (0, acc.size))
+    f = info.get("flat", sec)
+    flat = (int(f[0]), int(f[1]))
 
     def run(x):
         return func(x, fs, window=None, **p)[0]
