@@ -442,10 +442,15 @@ def iter_noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, see
     rng_im = np.random.default_rng(seed_v)
     _skip_normals(rng_im, int(count) * nb)
     for _ in range(int(count)):
-        g = rng_re.standard_normal(nb) + 1j * rng_im.standard_normal(nb)
+        # filled and scaled in place (the same values as ``amp * (re + 1j im)``): a long record's
+        # surrogate costs its spectrum once, not three times
+        g = np.empty(nb, dtype=complex)
+        g.real = rng_re.standard_normal(nb)
+        g.imag = rng_im.standard_normal(nb)
         if n % 2 == 0:
             g[-1] = g[-1].real
-        yield np.fft.irfft(amp * g, n)
+        g *= amp
+        yield np.fft.irfft(g, n)
 
 
 def noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, seed: int | np.random.SeedSequence,
