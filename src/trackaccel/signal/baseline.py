@@ -320,26 +320,36 @@ class PiecewiseQuietBaselinePlan:
     def apply(self, acc: np.ndarray, keep_stages: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
         """Displacement for ``acc`` of shape (n,) or (k, n): each piece over its own section, the
         pieces' mean where two overlap (an inner rest, where both hold the sleeper at rest); zero
-        outside the section."""
+        outside the section. ``keep_stages`` (one record): each piece's stages laid over the whole
+        section the same way (the raw integrals restart at each piece's section: a diagnostic)."""
         if len(self.plans) == 1:
             return self.plans[0].apply(acc, keep_stages=keep_stages)
         a = np.asarray(acc, dtype=float)
         disp = np.zeros(np.atleast_2d(a).shape)
         wsum = np.zeros(self.n)
         qrms, vrms, cnt = 0.0, 0.0, 0.0
+        stages_one = keep_stages and a.ndim == 1
+        stages: dict[str, np.ndarray] = {}
+        S0, S1 = self.section
         for i, plan in enumerate(self.plans):
-            d, info = plan.apply(a)
+            d, info = plan.apply(a, keep_stages=stages_one)
             d = np.atleast_2d(d)
             (l0, _), (_, r1) = plan.spans
             lo = plan.section[0] if i == 0 else max(l0, plan.section[0])
             hi = plan.section[1] if i == len(self.plans) - 1 else min(r1, plan.section[1])
             disp[:, lo:hi] += d[:, lo:hi]
             wsum[lo:hi] += 1.0
+            for k, arr in (info.get("stages") or {}).items():  # each piece's stages over the whole section
+                acc_k = stages.setdefault(k, np.zeros(S1 - S0))
+                p0 = plan.section[0]
+                acc_k[lo - S0:hi - S0] += arr[lo - p0:hi - p0]
             k = plan.rows.size
             qrms += info["quiet_rms_m"] ** 2 * k
             vrms += info["quiet_vel_rms_m_s"] ** 2 * k
             cnt += k
         disp /= np.maximum(wsum, 1.0)
+        for arr in stages.values():
+            arr /= np.maximum(wsum[S0:S1], 1.0)
         out: dict[str, Any] = {
             "nfft": None, "window": self.section, "flat": self.flat, "degree": self.degree,
             "quiet_spans": [list(x) for x in self.spans], "pieces": len(self.plans),
@@ -347,6 +357,8 @@ class PiecewiseQuietBaselinePlan:
             "sensor_highpass": list(self.plans[0].sensor_highpass) if self.plans[0].sensor_highpass else None,
             "hum_hz": self.plans[0].hum_hz,
         }
+        if stages_one:
+            out["stages"] = stages
         return (disp[0] if a.ndim == 1 else disp), out
 
 
