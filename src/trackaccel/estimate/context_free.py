@@ -19,10 +19,12 @@ What it does with one record (:func:`estimate_context_free`):
    largest excursions near the estimate's peak bound what the noise can have done to it. With
    the route's own bias and spread measured on noise-free synthetic passes
    (:data:`METHOD_ERROR`) this gives the 95 % interval of the true peak (see :func:`_propagate`).
-5. **The choice**: the route with the narrower interval (``hi / lo``). The quiet-baseline route is
-   unbiased and wins wherever its noise floor is small against the signal; ``fft-5hz`` keeps about
-   half the peak (biased, stable) and is chosen only when the noise makes the integration
-   meaningless, or the record has no quiet stretch on one side; ``reason`` and ``caveat`` say so.
+5. **The choice**: the quiet-baseline route, held at rest before, after and in every rest inside
+   the pass (between bogies or vehicles far enough apart), unless the record's noise makes its
+   integration meaningless: its 95 % interval reaches 0 or spans more than
+   :data:`MEANINGLESS_RATIO`. Only then, or when the record has no quiet stretch on one side, the
+   high-pass route ``fft-5hz`` (biased: it keeps about a third of the peak, stable); ``reason``
+   and ``caveat`` say so.
 
 Nothing is registered globally: the estimate layer calls these functions directly.
 """
@@ -30,22 +32,27 @@ Nothing is registered globally: the estimate layer calls these functions directl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from trackaccel.errors import ParameterError
-from trackaccel.signal.baseline import DEFAULT_DEGREE, QuietBaselinePlan, refine_quiet_spans
+from trackaccel.signal.baseline import (
+    DEFAULT_DEGREE,
+    PiecewiseQuietBaselinePlan,
+    refine_quiet_spans,
+)
 from trackaccel.signal.integrate import METHODS, resolve_params
 from trackaccel.signal.noise import (
     NoiseEstimate,
     QuietSpans,
     find_quiet_spans,
+    iter_noise_surrogates,
+    iter_quantisation_surrogates,
     measure_noise,
-    noise_surrogates,
     quantisation_step,
-    quantisation_surrogates,
 )
 from trackaccel.signal.peaks import excursions
 
@@ -72,6 +79,15 @@ QUIET_BASELINE = "quiet-baseline"
 FALLBACK_PRESET = "fft-5hz"
 #: An interval wider than this (hi / lo) says little: the caveat says so.
 WIDE_RATIO = 2.0
+#: The quiet-baseline route is used unless the record's noise rivals the peak: its 95 % interval
+#: reaches 0 (the noise alone can make the peak) or spans more than this factor (hi / lo). Chosen
+#: on the matrix records (docs/accuracy.md "Context-free route: the fallback rule"): at
+#: ``quiet-tape`` the route's error stays below the high-pass route's (-65 %) up to widths of 5-6;
+#: at ``fm-tape`` widths of 4.6-8 already go with errors of 130-3400 % (the tape's flutter is not
+#: in the quiet stretches, so the noise there understates what the pass carries). The previous
+#: rule (the narrower interval wins, about 2.6-3.3 for fft-5hz) fell back on half the
+#: ``quiet-tape`` records.
+MEANINGLESS_RATIO = 4.0
 
 
 @dataclass(frozen=True)
@@ -118,7 +134,7 @@ class _Route:
     disp: np.ndarray  # over the section
     info: dict[str, Any]
     flat: tuple[int, int]  # in section samples
-    run: Any  # callable(stack of section accelerations) -> their displacements
+    run: Any  # callable(one section acceleration) -> its displacement
     preset: str | None
     params: dict[str, Any]
     peak_mm: float = 0.0
@@ -136,15 +152,17 @@ def _section(n: int, window: tuple[int, int] | None) -> tuple[int, int]:
 
 
 def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, degree, keep_stages) -> _Route:
-    plan = QuietBaselinePlan(acc.size, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
+    """``spans``: the quiet stretches in order (before, the rests inside the pass, after)."""
+    plan = PiecewiseQuietBaselinePlan(acc.size, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz,
+                                      degree=degree)
     disp, info = plan.apply(acc, keep_stages=keep_stages)
 
-    def run(xs):
-        return plan.apply(xs)[0]
+    def run(x):
+        return plan.apply(x)[0]
 
     params = {"quiet_spans_samples": [list(s) for s in spans], "degree": int(degree),
               "sensor_highpass": list(sensor_highpass) if sensor_highpass else None, "hum_hz": hum_hz,
-              "section_samples": list(info["window"])}
+              "section_samples": list(info["window"]), "pieces": len(spans) - 1}
     return _Route(QUIET_BASELINE, disp, info, tuple(info["flat"]), run, None, params)
 
 
@@ -152,17 +170,26 @@ def _fft_route(acc: np.ndarray, fs: float, keep_stages: bool) -> _Route:
     mname, pname, p = resolve_params(None, FALLBACK_PRESET)
     func = METHODS[mname].func
     disp, info = func(acc, fs, window=None, keep_stages=keep_stages, **p)
-    sec = tuple(int(x) for x in info.get("window", (0, acc.size)))
-    flat = tuple(int(x) for x in info.get("flat", sec))
+    sec = info.get("window", (0, acc.size))
+    f = info.get("flat", sec)
+    flat = (int(f[0]), int(f[1]))
 
-    def run(xs):
-        return np.array([func(x, fs, window=None, **p)[0] for x in xs])
+    def run(x):
+        return func(x, fs, window=None, **p)[0]
 
     params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()}
     return _Route(FALLBACK_PRESET, disp, info, flat, run, pname, {"method": mname, **params})
 
 
-def _propagate(route: _Route, noise_sets: np.ndarray, seed: int) -> None:
+#: The surrogates' outputs over the pass are kept between the two passes of :func:`_propagate`
+#: when they fit in this many bytes (a 1-2 s record: about 10 MB); beyond it each surrogate is
+#: made and run again in the second pass, so memory stays a few records whatever the length.
+KEEP_OUTPUTS_BYTES = 32 << 20
+
+Surrogates = Callable[[], Iterator[np.ndarray]]
+
+
+def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None:
     """Noise floor and interval of a route (fills ``route`` in place).
 
     With ``d`` the route's noise-free output, ``n`` its output for the noise alone and
@@ -174,19 +201,39 @@ def _propagate(route: _Route, noise_sets: np.ndarray, seed: int) -> None:
     hold at once with at least 95 % (each part is a 95 % bound), so the interval is
     conservative; it widens by itself when the noise rivals the signal (R becomes the whole pass
     and ``max_R`` the noise's own largest excursion).
+
+    ``surrogates()`` gives a fresh iterator over the same ``count`` noise records (seeded), one
+    record at a time. R depends on the floor, which needs every surrogate, so this runs in two
+    passes: the floor, then each surrogate's largest excursions over R. The outputs of the first
+    pass are kept for the second when they fit in :data:`KEEP_OUTPUTS_BYTES`, else the second pass
+    makes and runs them again (the same records: the answers are the same either way).
     """
     f0, f1 = route.flat
     p = excursions(route.disp, f0, f1).down_m
     route.peak_mm = 1e3 * p
-    if noise_sets.size == 0:
+    if surrogates is None or count <= 0:
         return
-    nd = route.run(noise_sets)[:, f0:f1]
-    floor = float(np.sqrt(np.mean(nd**2)))
+    span = f1 - f0
+    keep = count * span * 8 <= KEEP_OUTPUTS_BYTES
+    kept: list[np.ndarray] = []
+    sq = 0.0
+    for x in surrogates():
+        nd = route.run(x)[f0:f1]
+        sq += float(np.dot(nd, nd))
+        if keep:
+            kept.append(nd.copy())
+    floor = math.sqrt(sq / (count * span))
     route.floor_mm = 1e3 * floor
     down = -route.disp[f0:f1]
     region = down >= p - 3.0 * floor  # where the true peak may lie, given the noise
-    up = float(np.quantile(np.max(-nd[:, region], axis=1), 0.975))
-    dn = float(np.quantile(np.max(nd[:, region], axis=1), 0.975))
+    outs = kept if keep else (route.run(x)[f0:f1] for x in surrogates())
+    ups, dns = [], []
+    for nd in outs:
+        r = nd[region]
+        ups.append(float(np.max(-r)))
+        dns.append(float(np.max(r)))
+    up = float(np.quantile(ups, 0.975))
+    dn = float(np.quantile(dns, 0.975))
     route.shift_mm = (1e3 * up, 1e3 * dn)
     b, hw = METHOD_ERROR[route.name]
     lo = max(0.0, (p - up) / (1 + b + hw))
@@ -210,9 +257,12 @@ def _quietest_pieces_noise(x: np.ndarray, fs: float) -> NoiseEstimate | None:
         return None
 
 
-def _ratio_key(r: _Route) -> tuple[float, int]:
-    """Narrower interval first; on a tie (both reach 0) the stable high-pass route."""
-    return (math.inf if r.ratio is None else r.ratio, 0 if r.name == FALLBACK_PRESET else 1)
+def _meaningful(r: _Route) -> bool:
+    """True unless the noise rivals the route's peak: its 95 % interval reaches 0 or spans more
+    than :data:`MEANINGLESS_RATIO` (a route whose noise was not propagated counts as meaningful)."""
+    if r.interval is None:
+        return True
+    return r.ratio is not None and r.ratio <= MEANINGLESS_RATIO
 
 
 def estimate_context_free(
@@ -230,6 +280,7 @@ def estimate_context_free(
     seed: int = 0,
     route: str = "auto",
     refine: bool = True,
+    use_rests: bool = True,
 ) -> ContextFreeEstimate:
     """Displacement of an acceleration record [m/s^2] with no context (see the module docstring).
 
@@ -262,6 +313,10 @@ def estimate_context_free(
     refine : bool
         Tighten detected quiet stretches to where the first integration shows the sleeper moving
         (:func:`trackaccel.signal.baseline.refine_quiet_spans`); given stretches are kept.
+    use_rests : bool
+        Also hold the sleeper at rest where it rests inside the pass (between bogies or
+        vehicles far enough apart, :attr:`trackaccel.signal.noise.QuietSpans.rests`): the pass is
+        integrated piece by piece (:class:`trackaccel.signal.baseline.PiecewiseQuietBaselinePlan`).
     """
     acc = np.asarray(acc_ms2, dtype=float)
     if acc.ndim != 1 or acc.size < 16:
@@ -310,10 +365,13 @@ def estimate_context_free(
     routes: list[_Route] = []
     if qs.both and route in ("auto", QUIET_BASELINE):
         try:
-            spans = (qs.before, qs.after)
+            assert qs.before is not None and qs.after is not None  # qs.both
+            spans: tuple[tuple[int, int], tuple[int, int]] = (qs.before, qs.after)
             if refine and quiet_spans is None:
                 spans = refine_quiet_spans(x, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
-            routes.append(_quiet_route(x, fs, spans, sensor_highpass, hum_hz, degree, keep_stages))
+            rests = [r for r in qs.rests if spans[0][1] < r[0] and r[1] < spans[1][0]] if use_rests else []
+            routes.append(_quiet_route(x, fs, [spans[0], *rests, spans[1]], sensor_highpass, hum_hz, degree,
+                                       keep_stages))
         except ParameterError:
             if route == QUIET_BASELINE:
                 raise
@@ -322,27 +380,37 @@ def estimate_context_free(
                              f"{'before' if qs.before is None else 'after'} the pass")
     if route in ("auto", FALLBACK_PRESET):
         routes.append(_fft_route(x, fs, keep_stages))
-    # 4) noise through each route
+    # 4) noise through each route, one surrogate at a time (a long record's memory stays bounded)
     m = x.size
-    if est is not None and n_surrogates > 0:
-        sets = noise_surrogates(est, m, fs, int(n_surrogates), np.random.SeedSequence([int(seed), 10]))
-        if undithered:
-            sets = sets + quantisation_surrogates(x, fs, step, int(n_surrogates),
-                                                  np.random.SeedSequence([int(seed), 11]))
-    else:
-        sets = np.empty((0, m))
-    b, hw = METHOD_ERROR[FALLBACK_PRESET]
-    fft_best_ratio = (1 + b + hw) / (1 + b - hw)  # the fallback's interval with no noise at all
+    count = int(n_surrogates) if est is not None else 0
+    surrogates: Surrogates | None = None
+    if est is not None and count > 0:
+        est_ = est
+
+        def surrogates() -> Iterator[np.ndarray]:
+            it = iter_noise_surrogates(est_, m, fs, count, np.random.SeedSequence([int(seed), 10]))
+            if not undithered:
+                return it
+            assert step is not None  # undithered needs a step
+            q = iter_quantisation_surrogates(x, fs, step, count, np.random.SeedSequence([int(seed), 11]))
+            return (a + b for a, b in zip(it, q, strict=True))
+    qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
+    if qb is not None:
+        _propagate(qb, surrogates, count)
     for r in routes:
-        if (route == "auto" and r.name == FALLBACK_PRESET and routes[0].name == QUIET_BASELINE
-                and routes[0].ratio is not None and routes[0].ratio <= fft_best_ratio):
-            # noise only widens the fallback's interval: it cannot win, spare its propagation
+        if r is qb:
+            continue
+        if route == "auto" and qb is not None and _meaningful(qb):
+            # the quiet-baseline route is taken: the fallback's peak is reported, its noise spared
             f0, f1 = r.flat
             r.peak_mm = 1e3 * excursions(r.disp, f0, f1).down_m
             continue
-        _propagate(r, sets, seed)
-    # 5) choice
-    chosen = min(routes, key=_ratio_key) if route == "auto" else routes[0]
+        _propagate(r, surrogates, count)
+    # 5) choice: the quiet-baseline route unless the noise makes its integration meaningless
+    if route != "auto":
+        chosen = routes[0]
+    else:
+        chosen = qb if qb is not None and _meaningful(qb) else routes[-1]
     qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
     if chosen.name == QUIET_BASELINE:
         if chosen.floor_mm is None:
@@ -359,9 +427,9 @@ def estimate_context_free(
             reason = f"no quiet stretch {side} the pass: integration with the sleeper at rest is not possible"
         else:
             reason = (f"the record's noise floor with the quiet-baseline route ({qb.floor_mm or 0:.3g} mm, peak "
-                      f"{qb.peak_mm:.3g} mm) makes its integration meaningless (interval ratio "
-                      f"{'inf' if qb.ratio is None else f'{qb.ratio:.3g}'} against "
-                      f"{'inf' if chosen.ratio is None else f'{chosen.ratio:.3g}'})")
+                      f"{qb.peak_mm:.3g} mm) makes its integration meaningless: its 95 % interval "
+                      f"{'reaches 0' if qb.ratio is None else f'spans a factor of {qb.ratio:.3g}'} "
+                      f"(at most {MEANINGLESS_RATIO:g} is used)")
         b, _hw = METHOD_ERROR[FALLBACK_PRESET]
         caveat = (f"context-free high-pass route (fft-5hz): {reason}; it keeps about {100 * (1 + b):.0f} % of the "
                   f"true peak")
