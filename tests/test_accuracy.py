@@ -146,6 +146,7 @@ def test_peak_interval_and_summary():
     assert s["spread"] == pytest.approx(np.std([-0.1, 0, 0.1, 0.2], ddof=1))
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_accuracy_and_synth_commands(tmp_path):
     from click.testing import CliRunner
 
@@ -221,6 +222,7 @@ def test_mismatch_truths_differ_from_the_fits_model_as_expected():
     assert c.context["vehicles"][0]["axle_spacing_m"] == cases.BUILT_VEHICLE["axs"]
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_fine_mesh_case_runs_or_says_why_not():
     import dataclasses
 
@@ -240,6 +242,7 @@ def test_fine_mesh_case_runs_or_says_why_not():
     assert not np.array_equal(d0, d1[: d0.size]) or d0.size != d1.size
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_quick_matrix_has_every_level_and_method():
     from trackaccel.synth.chain import LEVELS
 
@@ -284,6 +287,7 @@ def test_quick_matrix_has_every_level_and_method():
     assert pr.unavailable is None and pr.uses_context and not pr.needs_context
 
 
+@pytest.mark.slow  # end to end (fast set: make test under 90 s; CI runs it)
 def test_accuracy_matrix_command(tmp_path):
     import json
 

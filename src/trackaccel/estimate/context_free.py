@@ -55,6 +55,7 @@ from trackaccel.signal.noise import (
     quantisation_step,
 )
 from trackaccel.signal.peaks import excursions
+from trackaccel.signal.window import record_section
 
 #: The accelerometer/amplifier's own low-frequency roll-off when the user names none:
 #: (corner [Hz], Butterworth order).
@@ -142,13 +143,6 @@ class _Route:
     interval: tuple[float, float] | None = None
     ratio: float | None = None
     shift_mm: tuple[float, float] | None = None  # the noise's 97.5 % bounds up / down on the peak [mm]
-
-
-def _section(n: int, window: tuple[int, int] | None) -> tuple[int, int]:
-    w0, w1 = (0, n) if window is None else (int(window[0]), int(window[1]))
-    if not 0 <= w0 < w1 <= n:
-        raise ParameterError(f"window {w0}:{w1} samples lies outside the record (0:{n})")
-    return w0, w1
 
 
 def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, degree, keep_stages) -> _Route:
@@ -324,7 +318,7 @@ def estimate_context_free(
     if route not in ("auto", QUIET_BASELINE, FALLBACK_PRESET):
         raise ParameterError(f"route must be auto, {QUIET_BASELINE} or {FALLBACK_PRESET}, got {route!r}")
     n = acc.size
-    w0, w1 = _section(n, window)
+    w0, w1 = record_section(n, window)
     x = acc[w0:w1]
     # 1) quiet stretches
     if quiet_spans is not None:

@@ -52,6 +52,7 @@ from scipy import signal as sps
 from trackaccel.errors import ParameterError
 from trackaccel.estimate.templates import BogieSpec, bogie_response, vehicle_of
 from trackaccel.model.params import DefectParams, TrackParams
+from trackaccel.signal.window import record_section
 
 Window = tuple[int, int] | None
 
@@ -70,13 +71,6 @@ MAX_GRID_EXTENSIONS = 2
 KB_LIMITS = (5e6, 200e6)
 #: Points of the fine stiffness grid between the best coarse point's neighbours.
 FINE_KB_STEPS = 13
-
-
-def _section(n: int, window: Window) -> tuple[int, int]:
-    start, stop = (0, n) if window is None else (int(window[0]), int(window[1]))
-    if not (0 <= start < stop <= n):
-        raise ParameterError(f"window {start}:{stop} samples lies outside the record (0:{n})")
-    return start, stop
 
 
 @functools.lru_cache(maxsize=16)
@@ -252,7 +246,7 @@ def model_fit_displacement(
     specs = as_specs(bogies)
     acc = np.asarray(acc, dtype=float)
     n = acc.size
-    start, stop = _section(n, window)
+    start, stop = record_section(n, window)
     m = stop - start
     lo, hi = band_hz
     if not 0 < lo < hi < fs / 2:
