@@ -139,6 +139,7 @@ def test_unreachable_scheduler_is_one_line_error():
         DaskExecutor("tcp://127.0.0.1:9", timeout="1s")
 
 
+@pytest.mark.slow  # 10-18 s (fast set: make test under 90 s; CI runs it)
 def test_model_sweep_same_numbers_on_every_executor(dask_threads):
     """A ballast-stiffness sweep through the track model (the fit's job function): bit-identical
     peaks from serial, the local pool and Dask, and the physics of a beam on elastic foundation:

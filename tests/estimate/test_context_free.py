@@ -167,6 +167,7 @@ def test_streamed_propagation_gives_the_kept_answers(monkeypatch):
     np.testing.assert_allclose(streamed.peak_interval_mm, kept.peak_interval_mm, rtol=1e-12)
 
 
+@pytest.mark.slow  # 10-18 s (fast set: make test under 90 s; CI runs it)
 def test_memory_of_a_long_record_is_a_few_copies_of_it(monkeypatch):
     import tracemalloc
 
