@@ -14,8 +14,9 @@ import scipy.sparse as sp
 
 from trackaccel.errors import ModelError
 from trackaccel.model.defects import make_defect
+from trackaccel.model.kernels import _interp_slope_walk, _pair_matvec, _split_offdiag
 from trackaccel.model.params import default_params
-from trackaccel.model.solver import _interp_slope_walk, _pair_matvec, _split_offdiag, build_problem
+from trackaccel.model.problem import build_problem
 
 
 @pytest.fixture(scope="module")

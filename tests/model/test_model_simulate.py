@@ -11,8 +11,8 @@ from trackaccel.io.simulation import write_simulation
 from trackaccel.model.defects import make_defect
 from trackaccel.model.energy import ballast_energy
 from trackaccel.model.params import default_params
+from trackaccel.model.problem import build_problem, static_equilibrium
 from trackaccel.model.simulate import simulate
-from trackaccel.model.solver import build_problem, static_equilibrium
 from trackaccel.plots.model import plot_simulation
 
 G = 9.81

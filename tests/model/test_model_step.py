@@ -12,8 +12,8 @@ from trackaccel.model.contact import linear_stiffness
 from trackaccel.model.defects import make_defect
 from trackaccel.model.explicit import omega_max
 from trackaccel.model.params import default_params
+from trackaccel.model.problem import build_problem
 from trackaccel.model.simulate import simulate
-from trackaccel.model.solver import build_problem
 
 # the documented rule (docs/model.md, "Step"): dt = min(0.35 / omega_max, 0.65 mm / V), and
 # 0.15 / omega_max when a wheel's force falls below a quarter of the static wheel load

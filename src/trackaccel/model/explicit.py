@@ -29,9 +29,7 @@ from numba import njit
 from trackaccel.errors import ModelError
 from trackaccel.model.assembly import contact_matrix_dense
 from trackaccel.model.contact import linear_stiffness
-from trackaccel.model.solver import (
-    Problem,
-    Trajectory,
+from trackaccel.model.kernels import (
     _contact_rows,
     _contact_work,
     _pair_matvec,
@@ -39,12 +37,10 @@ from trackaccel.model.solver import (
     _seat_start,
     _seat_step,
     _split_offdiag,
-    _step_buffers,
     _store_state,
-    _wheel_x,
-    quasi_static_velocity,
-    static_equilibrium,
 )
+from trackaccel.model.problem import Problem, _wheel_x, quasi_static_velocity, static_equilibrium
+from trackaccel.model.solver import Trajectory, _step_buffers
 
 #: Largest ``omega_max * dt`` accepted (the scheme's limit with psi = phi = 1/2 is near 1).
 STABILITY_FRACTION = 0.5

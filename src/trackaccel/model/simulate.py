@@ -27,16 +27,9 @@ from trackaccel.model.explicit import (
     run_zhai,
 )
 from trackaccel.model.params import ModelParams, to_dict
+from trackaccel.model.problem import Problem, build_problem, track_rest_state
 from trackaccel.model.result import SimResult
-from trackaccel.model.solver import (
-    Problem,
-    Trajectory,
-    build_problem,
-    default_dt,
-    run_newmark,
-    run_reference,
-    track_rest_state,
-)
+from trackaccel.model.solver import Trajectory, default_dt, run_newmark, run_reference
 
 log = logging.getLogger("trackaccel")
 
