@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt
 
+from trackaccel.signal import double_integration as di
 from trackaccel.signal import fft_inplace
 from trackaccel.signal import integrate as ig
 from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
@@ -74,10 +75,10 @@ def test_lean_prepare_section_is_the_windowed_padded_record(detrend, monkeypatch
 
 def test_crop_in_place_keeps_the_samples_and_owns_them():
     x = np.arange(100.0)
-    y = ig.crop_inplace(x, 30, 40, block=7)
+    y = di.crop_inplace(x, 30, 40, block=7)
     assert np.array_equal(y, np.arange(30.0, 70.0)) and y.flags.owndata and y.size == 40
     view = np.arange(100.0)[10:]
-    assert np.array_equal(ig.crop_inplace(view, 5, 3), [15.0, 16.0, 17.0])  # not its own: a copy
+    assert np.array_equal(di.crop_inplace(view, 5, 3), [15.0, 16.0, 17.0])  # not its own: a copy
 
 
 @pytest.mark.parametrize("preset", ["fft-5hz", "fft-low", "thesis"])
@@ -91,10 +92,10 @@ def test_lean_route_gives_the_whole_array_route(preset, monkeypatch):
     rng = np.random.default_rng(7)
     acc = 1925.0 * (0.8 * np.sin(2 * np.pi * 40 * t) + rng.normal(0, 0.05, t.size))
     p = {k: v for k, v in ig.PRESETS[preset].items() if k != "method"}
-    monkeypatch.setattr(ig, "LEAN_MIN_NFFT", 1 << 40)
+    monkeypatch.setattr(di, "LEAN_MIN_NFFT", 1 << 40)
     ref, info_ref = ig.fft_double_integrate(acc, FS, window=(1000, 190_000), **p)
     ulp, _ = ig.fft_double_integrate(acc * (1 + 2**-52), FS, window=(1000, 190_000), **p)
-    monkeypatch.setattr(ig, "LEAN_MIN_NFFT", 1 << 10)
+    monkeypatch.setattr(di, "LEAN_MIN_NFFT", 1 << 10)
     lean, info = ig.fft_double_integrate(acc, FS, window=(1000, 190_000), **p)
     assert info == info_ref
     err = np.max(np.abs(lean - ref))
