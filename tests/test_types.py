@@ -1,7 +1,6 @@
 """mypy over the packages that type-check (issue 9, part 2): a type error in them fails the suite.
 
-The list grows as packages are fixed. ``trackaccel.model`` passes except ``model.solver`` (1 error:
-an Optional array) and ``model.simulate`` (7: ``**dict`` into ``TrackParams.replace``, an attribute
+The list grows as packages are fixed. ``trackaccel.model`` passes except ``model.simulate`` (7: ``**dict`` into ``TrackParams.replace``, an attribute
 the trajectory type does not declare, Optionals, ``provenance(inputs=list[str])``) on 2026-12-16.
 Configuration: ``[tool.mypy]`` in pyproject.toml. The cache lives in the system's temporary folder,
 one per checkout (mypy checks every cached file's hash, so a stale cache is never trusted). Measured
@@ -45,6 +44,11 @@ CHECKED = (
     "trackaccel.model.sections",
     "trackaccel.model.result",
     "trackaccel.model.weld_profiles",
+    "trackaccel.model.problem",
+    "trackaccel.model.kernels",
+    "trackaccel.model.solver",
+    "trackaccel.signal.double_integration",
+    "trackaccel.signal.integrate",
     "trackaccel.settlement",
     "trackaccel.catalog",
     "trackaccel.pipeline.params",

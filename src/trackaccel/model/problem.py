@@ -162,8 +162,15 @@ def set_body(prob: Problem, body_q: np.ndarray) -> None:
     prob.F0 = _load_with_body(prob, prob.body_q)
 
 
+def _built(a: np.ndarray | None, name: str) -> np.ndarray:
+    """A field :func:`build_problem` fills (``None`` only on a Problem made by hand)."""
+    if a is None:
+        raise ModelError(f"Problem.{name} is not set: build the problem with build_problem()")
+    return a
+
+
 def _load_with_body(prob: Problem, q: np.ndarray) -> np.ndarray:
-    F0 = prob.F_grav.copy()
+    F0 = _built(prob.F_grav, "F_grav").copy()
     F0[prob.track.ndof:] -= prob.vehicle.K_body @ q
     return F0
 
@@ -270,7 +277,7 @@ def static_body_position(prob: Problem, vehicle: VehicleParams) -> np.ndarray:
     x = prob.x0 + veh.wheel_offset
     B = contact_matrix_dense(track, veh, x)
     r = _defect_at(prob, x)
-    u, _ = _static_newton(prob.K_track_band, veh.K, F0, B, r, prob.Ch, vehicle.total_mass * G / 4)
+    u, _ = _static_newton(_built(prob.K_track_band, "K_track_band"), veh.K, F0, B, r, prob.Ch, vehicle.total_mass * G / 4)
     nb = track.ndof + veh.ndof - 2
     return u[nb:nb + 2].copy()
 
@@ -278,8 +285,8 @@ def static_body_position(prob: Problem, vehicle: VehicleParams) -> np.ndarray:
 def track_rest_state(prob: Problem) -> np.ndarray:
     """Displacement [m, rad] of the track alone under its own weight (no vehicle): banded Cholesky
     of the track's ``K`` (in place of a sparse LU, which also imported ``scipy.sparse.linalg``)."""
-    L = la.cholesky_banded(prob.K_track_band, lower=True)
-    return la.cho_solve_banded((L, True), prob.F_grav[: prob.track.ndof], check_finite=False)
+    L = la.cholesky_banded(_built(prob.K_track_band, "K_track_band"), lower=True)
+    return la.cho_solve_banded((L, True), _built(prob.F_grav, "F_grav")[: prob.track.ndof], check_finite=False)
 
 
 def quasi_static_velocity(prob: Problem, u0: np.ndarray, h: float = 1e-3) -> np.ndarray:
@@ -303,7 +310,7 @@ def static_equilibrium(prob: Problem, t: float = 0.0) -> tuple[np.ndarray, np.nd
     """
     x = _wheel_x(prob, t)
     B = contact_matrix_dense(prob.track, prob.vehicle, x)
-    return _static_newton(prob.K_track_band, prob.vehicle.K, prob.F0, B, _defect_at(prob, x), prob.Ch,
+    return _static_newton(_built(prob.K_track_band, "K_track_band"), prob.vehicle.K, prob.F0, B, _defect_at(prob, x), prob.Ch,
                           float(-np.sum(prob.F0)) / 4.0)
 
 
