@@ -47,8 +47,6 @@ CHECKED = (
     "trackaccel.model.problem",
     "trackaccel.model.kernels",
     "trackaccel.model.solver",
-    "trackaccel.signal.double_integration",
-    "trackaccel.signal.integrate",
     "trackaccel.settlement",
     "trackaccel.catalog",
     "trackaccel.pipeline.params",
@@ -57,10 +55,20 @@ CHECKED = (
     "trackaccel.batch",
     "trackaccel.stats",
     "trackaccel.fit",
+    "trackaccel.accuracy",
+    "trackaccel.report",
+    "trackaccel.pipeline.stages",
+    "trackaccel.pipeline.library.signal_chain",
+    "trackaccel.pipeline.library.model",
+    "trackaccel.pipeline.library.report",
+    "trackaccel.pipeline.library.batch",
+    "trackaccel.pipeline.library._common",
+    "trackaccel.pipeline.library.stats",
+    "trackaccel.pipeline.library.damping",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
 PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch", "trackaccel.settlement",
-            "trackaccel.stats", "trackaccel.fit"}
+            "trackaccel.stats", "trackaccel.fit", "trackaccel.accuracy", "trackaccel.report"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 

@@ -157,6 +157,8 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
             hits, ws = [], []
             for est, true, sg in zip(sub["est_peak_mm"], sub["true_peak_mm"], sub["fit_sigma_rel"], strict=True):
                 iv = model_fit_interval(None if sg is None or not math.isfinite(sg) else sg, me)
+                if iv is None:  # no model error given: no interval to score
+                    continue
                 lo, hi = iv.apply(est)
                 hits.append(lo <= true <= hi)
                 ws.append(iv.width_ratio())

@@ -115,6 +115,8 @@ def _pass_model_fit(source: str = "model", grid: tuple[float, ...] | None = None
 
     def run(case: PassCase) -> MethodResult:
         ctx = case.context
+        if ctx is None:
+            raise ParameterError("the model fit needs the case's context (vehicles, speed, site)")
         bogies = tuple(BogieSpec(v["preset"], v["axle_load_t"]) for v in ctx["vehicles"])
         disp, info = model_fit_displacement(
             case.acc, FS, window=case.window, bogies=bogies, t_guess_s=tuple(ctx["t_guess_s"]),
@@ -141,7 +143,7 @@ def _context_free() -> StudyMethod:
                                     sensor_highpass=(case.chain.rolloff_hz, case.chain.rolloff_order))
         f0, f1 = est.flat
         peak = excursions(est.displacement_m, f0, f1).down_m * 1e3
-        iv = tuple(float(x) for x in est.peak_interval_mm) if est.peak_interval_mm is not None else None
+        iv = (float(est.peak_interval_mm[0]), float(est.peak_interval_mm[1])) if est.peak_interval_mm is not None else None
         return MethodResult(peak, iv, {"method": est.method, "noise_floor_mm": est.noise_floor_mm,
                                        "reason": est.reason})
 
@@ -181,7 +183,7 @@ def _process_record(model_error=None) -> StudyMethod:
         peak = float(res.peak_down_mm)
         iv = res.peak_interval_mm
         fit = res.fit or {}
-        return MethodResult(peak, tuple(float(x) for x in iv) if iv is not None else None,
+        return MethodResult(peak, (float(iv[0]), float(iv[1])) if iv is not None else None,
                             {"method": res.method, "caveat": res.caveat,
                              "fit_sigma_rel": None if res.interval is None else res.interval.fit_sigma_rel,
                              "peak_sigma_rel": fit.get("peak_sigma_rel")})
@@ -294,7 +296,7 @@ def run_matrix(levels: Iterable[str] = LEVELS, case_sets: Iterable[str] = tuple(
                     unavailable_sets[cs] = str(exc)
                     break
                 for label, m in methods.items():
-                    if m.unavailable or (m.needs_context and case.context is None):
+                    if m.unavailable or m.run is None or (m.needs_context and case.context is None):
                         continue
                     key = (site, veh, sp, sd, level, truth_key, label, m.uses_context and case.context is not None)
                     res = memo.get(key) if not m.uses_context else None
@@ -477,5 +479,5 @@ def summarise_matrix(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     order_l = {k: i for i, k in enumerate(dict.fromkeys(r["noise"] for r in rows))}
     order_c = {k: i for i, k in enumerate(list(CASE_SETS) + ["mismatch (all)"])}
     order_m = {k: i for i, k in enumerate(dict.fromkeys(r["method"] for r in rows))}
-    out.sort(key=lambda s: (order_l[s["noise"]], order_c[s["case_set"]], order_m[s["method"]]))
+    out.sort(key=lambda s: (order_l[str(s["noise"])], order_c[str(s["case_set"])], order_m[str(s["method"])]))
     return out

@@ -265,7 +265,7 @@ def run_study(sites: Iterable[int] = SITES, vehicles: Iterable[str] = tuple(VEHI
 
 
 def noise_floor(method: str, window_s: float, *, noise: str = "realistic", seeds: Iterable[int] = range(8),
-                **params: Any) -> dict[str, float]:
+                **params: Any) -> dict[str, Any]:
     """The displacement a method makes of the chain's noise alone (no train): the noise-limited error.
 
     A record of ``window_s + 2`` s of silence through the chain; the method runs on a section of

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -61,7 +61,7 @@ class StageOutput:
 
     files: list[Path] = field(default_factory=list)
     values: dict[str, Any] = field(default_factory=dict)
-    failures: list[Failure | dict[str, str]] = field(default_factory=list)
+    failures: Sequence[Failure | dict[str, str]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -248,7 +248,7 @@ class StageContext:
         """The result of the latest earlier stage with this id or stage name, or None."""
         return self._upstream.get(name)
 
-    def all_failed(self, what: str, failures: list[Failure] | list[dict[str, Any]]) -> InputError:
+    def all_failed(self, what: str, failures: Sequence[Failure | Mapping[str, Any]]) -> InputError:
         """The one-line error of a stage none of whose items succeeded: ``stage 'ID': WHAT
         (item: reason; ...)``, naming the pipeline file. Raise what it returns."""
         why = "; ".join(f"{f.item}: {f.reason}" if f.item else f.reason for f in map(Failure.from_dict, failures))

@@ -207,7 +207,7 @@ def build_site_report(
     parts = [dataclasses.replace(p, notes=(f"Missing output: {missing[p.key]}", *p.notes)) if p.key in missing else p
              for p in parts]
 
-    inputs: list[str] = [str(catalog.file(t)) for t in CATALOG_TABLES]
+    inputs: list[str | os.PathLike[str]] = [str(catalog.file(t)) for t in CATALOG_TABLES]
     for group in (calibrations, runs, damping):
         for item in group:
             for src in (getattr(item, "source", ""), getattr(item, "figure", "")):
@@ -216,8 +216,9 @@ def build_site_report(
     for extra in (stats.source if stats is not None else "", fit_source, settlement_source, *map(str, extra_inputs)):
         if (f := _input_file(extra)) and f not in inputs:
             inputs.append(f)
-    if stage_files is not None and getattr(stage_files, "origin", ""):
-        params = {"stage outputs from": stage_files.origin, **(params or {})}
+    origin = stage_files.origin if stage_files is not None and hasattr(stage_files, "origin") else ""
+    if origin:
+        params = {"stage outputs from": origin, **(params or {})}
     prov = provenance(inputs, {"site": site, "out_dir": display_path(out), **(params or {})},
                       [{"name": "report", "params": {"site": site, "sections": [p.key for p in parts]}}])
     parts.append(sec.provenance_section(prov))
@@ -274,7 +275,7 @@ def write_index(out_dir: str | os.PathLike[str]) -> Path:
     from trackaccel.report.html import render_index
 
     out = Path(out_dir)
-    sites = []
+    sites: list[dict[str, Any]] = []
     for d in sorted(out.glob("site-*")):
         if not (d / "index.html").is_file():
             continue

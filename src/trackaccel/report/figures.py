@@ -19,6 +19,8 @@ def tone_figure(cal: ToneCalibration, *, cycles_shown: int = 6) -> Figure:
     from the middle of the tone, with the estimated peak voltages as lines.
     """
     x = np.asarray(cal.samples, dtype=float)
+    if cal.fs is None:
+        raise ValueError("a tone figure needs the tone's samples and sampling rate")
     fs = float(cal.fs)
     t = cal.t0 + np.arange(x.size) / fs
     # hysteresis at a quarter of the tone's half range: one peak per half cycle whatever the level

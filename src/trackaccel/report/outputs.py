@@ -88,13 +88,13 @@ def stage_files_from_values(values: Mapping[str, Mapping[str, Any]], resolve: An
     cal = values.get("calibrate") or {}
     proc = values.get("process") or {}
     disp = None
-    if proc.get("displacement"):
-        disp = p(proc["displacement"][0]).parent
+    if proc.get("displacement") and (first := p(proc["displacement"][0])) is not None:
+        disp = first.parent
     elif process_displacement:
         disp = p(process_displacement)
     dam = values.get("damping") or {}
-    fit = {int(k): p(v["json"]) for k, v in ((values.get("fit") or {}).get("sites") or {}).items() if v.get("json")}
-    st = {int(k): p(v["json"]) for k, v in ((values.get("settlement") or {}).get("sites") or {}).items()
+    fit = {int(k): Path(resolve(v["json"])) for k, v in ((values.get("fit") or {}).get("sites") or {}).items() if v.get("json")}
+    st = {int(k): Path(resolve(v["json"])) for k, v in ((values.get("settlement") or {}).get("sites") or {}).items()
           if v.get("json")}
     return StageFiles(
         calibration=tuple(x for x in (p(cal.get("calibration_json")),) if x is not None),

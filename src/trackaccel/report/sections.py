@@ -209,7 +209,7 @@ def runs_section(site: int, catalog: Any, runs: Sequence[RunResult], *, max_figu
          r.truth_peak_mm, r.calibration_factor, r.method, r.source)
         for r in rs
     )
-    images = []
+    images: list[Image] = []
     for r in rs:
         if r.time_s is None or r.displacement_mm is None or len(images) >= max_figures:
             continue
@@ -315,7 +315,7 @@ def damping_section(estimates: Sequence[DampingEstimate]) -> Section:
             damping_peaks_figure(peak_only),
             "Peak magnitudes of the free vibrations against cycles [V, log scale]; slope = decrement per cycle",
         ))
-    paras = (
+    paras: tuple[str, ...] = (
         "Standard logarithmic decrement delta = (1/n) ln(x0/xn) and damping ratio zeta = delta / sqrt(4 pi^2 + "
         "delta^2) (fraction of critical). The thesis (4.11.5) used (1/n) log10(x0/xn) and read it as a fraction "
         "of critical damping ('Decrement %'); it is shown labelled as such for comparison. For the same peaks "
@@ -329,7 +329,7 @@ def damping_section(estimates: Sequence[DampingEstimate]) -> Section:
     if series_rows:
         thesis_mean = float(np.mean([r[7] for r in series_rows]))
         zeta_mean = float(np.mean([r[6] for r in series_rows]))
-        ks = {(e.result.k_n_per_m, e.result.m_kg) for e in estimates if e.result.k_n_per_m}
+        ks = {(e.result.k_n_per_m, e.result.m_kg) for e in estimates if e.result.k_n_per_m and e.result.m_kg}
         c_txt = ""
         if len(ks) == 1:
             (k, m), = ks
@@ -492,11 +492,11 @@ def fit_section(fit: dict[str, Any], source: str = "") -> Section:
         tables.append(Table(("vehicle", "target [mm]", "target 95 % CI [mm]", "kb [MN/m]", "kb 95 % CI [MN/m]",
                              "model at fit [mm]", "model runs"), tuple(vrows), caption="Per vehicle", source=display_path(source) if source else ""))
     params = fit.get("parameters") or {}
-    paras = ("The ballast stiffness for which the model's peak sleeper displacement at the site's defect matches "
+    paras: tuple[str, ...] = ("The ballast stiffness for which the model's peak sleeper displacement at the site's defect matches "
              "the site statistics at the reference speed (thesis 4.11.4).",)
     if params:
         paras = paras + ("Parameters: " + ", ".join(f"{k} = {v}" for k, v in params.items() if not isinstance(v, dict)),)
-    images = ()
+    images: tuple[Image, ...] = ()
     if any(v.get("grid_kb_n_per_m") for v in fit.get("vehicles", [])) or fit.get("kb_n_per_m"):
         images = (figure_image(fit_figure(fit), "Model peak sleeper displacement [mm] against ballast stiffness [MN/m], "
                                                 "with the targets and the fitted value"),)

@@ -45,7 +45,7 @@ def _report_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
     disp = ctx.pipeline.stage(proc.id).params.get("displacement") if proc is not None else None
     stage_files = stage_files_from_values(values, ctx.path, process_displacement=str(ctx.output(disp)) if disp else None,
                                           origin=f"pipeline {ctx.rel(ctx.pipeline.path)} (stages "
-                                                 + ", ".join(f"{ctx.upstream(n).id}" for n in values) + ")")
+                                                 + ", ".join(ctx.need(n).id for n in values) + ")")
     reports: list[Any] = []
 
     def one(site: int) -> tuple[list[Path], dict[str, Any]]:

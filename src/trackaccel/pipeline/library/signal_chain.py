@@ -65,7 +65,9 @@ def _ingest_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
 
     files = _ingest_inputs(params, ctx)
     store = ctx.output(params["store"])
-    jobs, failures, seen = [], [], {}
+    jobs: list[Any] = []
+    failures: list[Failure] = []
+    seen: dict[Path, str] = {}
     for f in files:
         target = store / (f.stem + ".parquet")
         if target in seen:
@@ -304,7 +306,9 @@ def _process_run(params: dict[str, Any], ctx: StageContext) -> StageOutput:
             "stages_plot": str(figs / f"{stem}_stages.png") if params["stage_plots"] else None,
         })
     outs = ctx.map(process_one, jobs, desc="records")
-    rows, files, failures = [], [], []
+    rows: list[Any] = []
+    files: list[Path] = []
+    failures: list[Failure] = []
     for job, out in zip(jobs, outs, strict=True):
         if not out and not isinstance(out, dict):
             failures.append(Failure(job["source"], out.message))
