@@ -1,7 +1,8 @@
 """mypy over the packages that type-check (issue 9, part 2): a type error in them fails the suite.
 
-The list grows as packages are fixed. ``trackaccel.model`` passes except ``model.simulate`` (7: ``**dict`` into ``TrackParams.replace``, an attribute
-the trajectory type does not declare, Optionals, ``provenance(inputs=list[str])``) on 2026-12-16.
+The list grows as packages are fixed. ``model.simulate`` joined on 2026-12-16 (third session), with the pipeline, report, accuracy and
+executor modules; what is left outside the list: ``synth.chain``, ``estimate.context``, ``plots``
+(``stats``, ``signal``, ``modal``) and ``cli`` (``stats``, ``damping``, ``modes``).
 Configuration: ``[tool.mypy]`` in pyproject.toml. The cache lives in the system's temporary folder,
 one per checkout (mypy checks every cached file's hash, so a stale cache is never trusted). Measured
 on 2026-12-16, cold: 31 s of CPU for this list (21 s without ``settlement``, which pulls in the
@@ -65,6 +66,9 @@ CHECKED = (
     "trackaccel.pipeline.library._common",
     "trackaccel.pipeline.library.stats",
     "trackaccel.pipeline.library.damping",
+    "trackaccel.pipeline.runner",
+    "trackaccel.executor",
+    "trackaccel.model.simulate",
 )
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
 PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch", "trackaccel.settlement",

@@ -253,9 +253,9 @@ class LocalPoolExecutor(Executor):
     def __init__(self, workers: int | None = None) -> None:
         self.spec = "local"
         self.workers = int(workers) if workers else _default_workers()
-        self._pool = None
+        self._pool: ProcessPoolExecutor | None = None
 
-    def _get_pool(self):
+    def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent,
                                              initargs=(os.getpid(),))
@@ -283,15 +283,16 @@ class LocalPoolExecutor(Executor):
                         earlier = [f for f, j in futures.items() if j < i]
                         wait(earlier)
                         for f in earlier:
-                            if not f.cancelled() and f.exception() is not None:
-                                errors[futures[f]] = f.exception()
+                            if not f.cancelled() and (exc := f.exception()) is not None:
+                                errors[futures[f]] = exc
                         break
                 bar.update(1)
         if any(isinstance(e, BrokenProcessPool) for e in errors.values()):
             # a worker died (killed, out of memory, a crash in C code): this pool is unusable now;
             # the next map starts a fresh one
             log.warning("a worker process of the local pool died; starting a new pool for later work")
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
         if errors and not return_exceptions:
             raise errors[min(errors)]
@@ -446,7 +447,8 @@ class DaskExecutor(Executor):
 
     def close(self) -> None:
         client, cluster = self._client, self._cluster
-        self._client = self._cluster = None
+        self._client = None  # type: ignore[assignment]  # closed: later calls are refused
+        self._cluster = None
         if client is not None:
             client.close()
         if cluster is not None:
@@ -481,7 +483,7 @@ def _portable(fn: Any) -> Any:
         or importlib.machinery.PathFinder.find_spec(top, sys.path) is not None
     ):
         return fn
-    import cloudpickle  # deferred: comes with Dask, needed only for a Dask cluster
+    import cloudpickle  # type: ignore[import-untyped]  # deferred: comes with Dask, needed only for a Dask cluster
 
     registered = name in cloudpickle.list_registry_pickle_by_value()
     try:

@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -45,7 +46,7 @@ def _mirror_params(params: ModelParams) -> ModelParams:
     """Track parameters seen from the other end (per-end ballast overrides reversed)."""
     tr = params.track
     n = tr.n_sleepers
-    kw = {}
+    kw: dict[str, Any] = {}
     if tr.kb_ends:
         kw["kb_ends"] = tuple(np.asarray(tr.kb_ends).reshape(n, 2)[::-1].ravel().tolist())
     if tr.zeta_b_ends:
@@ -291,7 +292,7 @@ def _make_result(params: ModelParams, prob: Problem, tr: Trajectory, defect: Def
         pad, ballast = pad[:, ::-1], ballast[:, ::-1]
         Eb, peak, rest = Eb[::-1], peak[::-1], rest[::-1]
         wheel_x = L - wheel_x
-    inputs = [defect.source] if defect.source and Path(defect.source).is_file() else []
+    inputs: list[str | os.PathLike[str]] = [defect.source] if defect.source and Path(defect.source).is_file() else []
     prov = provenance(
         inputs=inputs,
         params=to_dict(params),

@@ -76,6 +76,7 @@ class Trajectory:
     dissipated: np.ndarray | None = None  # cumulative damping dissipation at t [J]
     work: np.ndarray | None = None  # cumulative work input at t [J]
     store_every: int = 1
+    refined: bool = False  # rerun at a finer step after a wheel lost (or nearly lost) contact
 
 
 def default_dt(prob: Problem, f_max: float = 2000.0, points_per_period: int = 25) -> float:

@@ -274,8 +274,10 @@ def run_pipeline(
             external[ss.id] = list(st.inputs(ss.params, ctx)) if st.inputs else []
             missing = [p for p in external[ss.id] if not Path(p).is_file()]
         except TrackaccelError as err:
-            same = isinstance(err, InputError) and Path(err.source) == spec.path
-            problems.append(err.problem if same else str(err))
+            if isinstance(err, InputError) and Path(err.source) == spec.path:
+                problems.append(err.problem)
+            else:
+                problems.append(str(err))
             continue
         except OSError as err:  # a path the system rejects (too long, no permission, ...)
             problems.append(f"stage '{ss.id}': cannot use its input paths: {err.strerror or err}"
