@@ -1,7 +1,7 @@
 # The two set-up commands of the README:
 #   make run   - install, then run the thesis pipeline on the data in raw/ (output in reports/)
 #   make test  - install with test extras (and headless Chromium when missing), then run the fast
-#                tests (everything not marked slow; under 90 s on a quiet 2-core machine)
+#                tests (everything not marked slow; 72-105 s measured on the quiet 2-core machine; target 90 s)
 #   make test-all - the same install, then every test, the slow physics checks included (CI)
 PY ?= python3
 VENV ?= .venv
