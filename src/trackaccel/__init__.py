@@ -6,13 +6,8 @@ The method follows the 1994 thesis *Rail Surface Geometry Defects and Track Sett
 """
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("trackaccel")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+src"
-
+from trackaccel._version import __version__
 from trackaccel.errors import InputError, ParameterError, QualityError, TrackaccelError
 from trackaccel.record import ChannelMeta, Record, Step
 

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
 
-from tqdm.auto import tqdm
+from tqdm import tqdm  # the text bar: tqdm.auto adds asyncio (12 ms) for a notebook widget that the stderr bars never use
 
 T = TypeVar("T")
 

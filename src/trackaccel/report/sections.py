@@ -514,7 +514,7 @@ SETTLEMENT_FIGURES = {
 }
 
 
-def _settlement_stage_figures(source: str) -> tuple[Any, ...]:
+def _settlement_stage_figures(source: str) -> tuple[Image, ...]:
     """The settlement command's own figures, when they lie beside its JSON ``source``."""
     from pathlib import Path
 
@@ -566,7 +566,7 @@ def settlement_section(st: dict[str, Any], source: str = "") -> Section:
                   for c in cells),
             caption="Traffic cells (Table 6.1)", source=display_path(source) if source else "",
         ))
-    images = (figure_image(settlement_figure(st), "Ballast energy [MJ] and settlement [mm] per sleeper over the "
+    images: tuple[Image, ...] = (figure_image(settlement_figure(st), "Ballast energy [MJ] and settlement [mm] per sleeper over the "
                                                   "traffic period (thesis Figures 6.6-6.13)"),) if e else ()
     images += _settlement_stage_figures(source)
     return Section("settlement", "Energy and settlement", (
