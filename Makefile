@@ -1,7 +1,8 @@
 # The two set-up commands of the README:
 #   make run   - install, then run the thesis pipeline on the data in raw/ (output in reports/)
 #   make test  - install with test extras (and headless Chromium when missing), then run the fast
-#                tests (everything not marked slow; 72-105 s measured on the quiet 2-core machine; target 90 s)
+#                tests (everything not marked slow; 28 s measured on a quiet
+#                2-core machine on 2026-12-24, 37 s with cold numba caches; 72-105 s on the slower machine of 2026-12-16; target 90 s)
 #   make test-all - the same install, then every test, the slow physics checks included (CI)
 PY ?= python3
 VENV ?= .venv
