@@ -1,12 +1,13 @@
 """mypy over the packages that type-check (issue 9, part 2): a type error in them fails the suite.
 
-The list grows as packages are fixed. ``model.simulate`` joined on 2026-12-16 (third session), with the pipeline, report, accuracy and
-executor modules; what is left outside the list: ``synth.chain``, ``estimate.context``, ``plots``
-(``stats``, ``signal``, ``modal``) and ``cli`` (``stats``, ``damping``, ``modes``).
-Configuration: ``[tool.mypy]`` in pyproject.toml. The cache lives in the system's temporary folder,
-one per checkout (mypy checks every cached file's hash, so a stale cache is never trusted). Measured
-on 2026-12-16, cold: 31 s of CPU for this list (21 s without ``settlement``, which pulls in the
-catalog, fit and polars' stubs), 111 s wall on the 2-core machine at load 11; warm: a few seconds.
+The list grew package by package; since 2026-12-24 (fourth session) it is all of ``trackaccel``
+(163 modules): the last ones outside it (``synth.chain``, ``estimate.context``, ``estimate.process``,
+``plots.stats``/``signal``/``modal``, ``cli.stats``/``damping``/``modes``) were fixed, and mypy 2.5
+found one more (``report.sections``: an image tuple). The test extra pins mypy's minor version
+(pyproject.toml): its rules change between releases, and a fresh install must not fail CI on code
+that did not change. Configuration: ``[tool.mypy]`` in pyproject.toml. The cache lives in the
+system's temporary folder, one per checkout (mypy checks every cached file's hash, so a stale cache
+is never trusted).
 """
 
 from __future__ import annotations
@@ -23,56 +24,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = Path(tempfile.gettempdir()) / f"trackaccel-mypy-{hashlib.sha256(str(ROOT).encode()).hexdigest()[:12]}"
 
-#: Packages and modules that pass mypy; add to this list, never remove from it.
-CHECKED = (
-    "trackaccel.errors",
-    "trackaccel.record",
-    "trackaccel.fsutil",
-    "trackaccel.provenance",
-    "trackaccel.jsonable",
-    "trackaccel.schema",
-    "trackaccel.io",
-    "trackaccel.signal",
-    "trackaccel.model",  # the package's __init__ only; its modules one by one below
-    "trackaccel.model.assembly",
-    "trackaccel.model.contact",
-    "trackaccel.model.defects",
-    "trackaccel.model.elements",
-    "trackaccel.model.energy",
-    "trackaccel.model.explicit",
-    "trackaccel.model.modal",
-    "trackaccel.model.params",
-    "trackaccel.model.sections",
-    "trackaccel.model.result",
-    "trackaccel.model.weld_profiles",
-    "trackaccel.model.problem",
-    "trackaccel.model.kernels",
-    "trackaccel.model.solver",
-    "trackaccel.settlement",
-    "trackaccel.catalog",
-    "trackaccel.pipeline.params",
-    "trackaccel.pipeline.spec",
-    "trackaccel.bogie_plan",
-    "trackaccel.batch",
-    "trackaccel.stats",
-    "trackaccel.fit",
-    "trackaccel.accuracy",
-    "trackaccel.report",
-    "trackaccel.pipeline.stages",
-    "trackaccel.pipeline.library.signal_chain",
-    "trackaccel.pipeline.library.model",
-    "trackaccel.pipeline.library.report",
-    "trackaccel.pipeline.library.batch",
-    "trackaccel.pipeline.library._common",
-    "trackaccel.pipeline.library.stats",
-    "trackaccel.pipeline.library.damping",
-    "trackaccel.pipeline.runner",
-    "trackaccel.executor",
-    "trackaccel.model.simulate",
-)
+#: Packages and modules that pass mypy; add to this list, never remove from it. Since 2026-12-24 the
+#: whole package: every module under src/trackaccel.
+CHECKED = ("trackaccel",)
 #: Whole packages among CHECKED (``-p``: every module in them); the rest are single modules (``-m``).
-PACKAGES = {"trackaccel.io", "trackaccel.signal", "trackaccel.catalog", "trackaccel.batch", "trackaccel.settlement",
-            "trackaccel.stats", "trackaccel.fit", "trackaccel.accuracy", "trackaccel.report"}
+PACKAGES = {"trackaccel"}
 
 mypy_api = pytest.importorskip("mypy.api", reason="mypy is in the test extra: pip install -e .[test]")
 

@@ -114,8 +114,6 @@ def damping(
     """
     if peaks and file:
         raise click.UsageError("give either FILE or --peaks, not both")
-    if not peaks and not file:
-        raise click.UsageError("give a record FILE, or --peaks X0,XN --cycles N")
     if peaks:
         for name, val in (("--start", start), ("--end", end), ("--fs", fs), ("--plot", plot_path)):
             if val is not None:
@@ -126,6 +124,8 @@ def damping(
         out["provenance"] = provenance([], res.params, [])
         emit(out, as_json, lambda: _text(res, None))
         return
+    if file is None:
+        raise click.UsageError("give a record FILE, or --peaks X0,XN --cycles N")
 
     rec = read(file, fs=fs)
     res = dm.analyse_record(rec, start=start, end=end, n_cycles=n_cycles, k=k, m=m)

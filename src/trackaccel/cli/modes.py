@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, cast
 
 import click
 
@@ -14,6 +14,7 @@ from trackaccel.io.params import load_params
 from trackaccel.model.modal import frequency_vs_sleepers
 from trackaccel.model.modal import modes as compute_modes
 from trackaccel.model.params import default_params
+from trackaccel.model.sections import SleeperInertia
 from trackaccel.plots.modal import plot_frequency_vs_sleepers, plot_mode_shape
 
 
@@ -137,7 +138,7 @@ def modes(
         except ParameterError as err:
             raise ParameterError(f"--kb: {err}") from None
     if sleeper_inertia is not None:
-        params = params.replace(track=dataclasses.replace(params.track, sleeper_inertia=sleeper_inertia, Js=None))
+        params = params.replace(track=dataclasses.replace(params.track, sleeper_inertia=cast(SleeperInertia, sleeper_inertia), Js=None))  # click.Choice checked it
     res = compute_modes(params, component=component, n_sleepers=n_sleepers, n_modes=n_modes)
     sw = None
     if counts is not None:

@@ -162,7 +162,7 @@ def stats(table, catalog_dir, site, vehicle, reference_speed, unit, model, check
     inputs = [cat.file("peak_displacements") if table is None else table, cat.file("cork_blocks"),
               cat.file("site_displacements_110")]
     steps = [{"name": "observations", "unit": unit}]
-    if model == "pooled":
+    if model == "pooled" and check is not None:  # the pooled model always has its check (above)
         steps.append({"name": "pooled_regression", "method": "statsmodels OLS: site-by-class intercepts, one speed "
                       "slope per class, shared residual variance; t mean-response interval",
                       "df_resid": check.fit.df_resid,
@@ -183,8 +183,9 @@ def stats(table, catalog_dir, site, vehicle, reference_speed, unit, model, check
         write_stats_figures(plot_dir, source, cat, result, reference_speed, unit, site, vehicle,
                check if model == "pooled" else None)
 
-    if check_pooling:
-        emit(check.to_dict(), as_json, lambda: _check_text(check))
+    if check_pooling and check is not None:  # --check-pooling computes the check (above)
+        pooling = check
+        emit(pooling.to_dict(), as_json, lambda: _check_text(pooling))
         return
     rows = st.stats_rows_for_json(result)
     emit(rows, as_json, lambda: _text(result, comparison, check))

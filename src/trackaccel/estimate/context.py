@@ -25,7 +25,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from trackaccel.errors import ParameterError
 from trackaccel.estimate.templates import BogieSpec, vehicle_of
@@ -33,6 +33,7 @@ from trackaccel.io.defects import read_profile_csv
 from trackaccel.io.params import load_params
 from trackaccel.model.defects import NAMED as NAMED_DEFECTS
 from trackaccel.model.params import SITE_KB, VEHICLE_PRESETS, DefectParams, TrackParams
+from trackaccel.model.sections import ProfilePoint
 
 #: Bogie classes a vehicle without a preset is described on: class -> the preset it starts from.
 #: ``primary``: a rigid bogie frame on primary springs (AQMH 4228's); ``three-piece``: two
@@ -144,7 +145,8 @@ def parse_defect(text: str | None) -> DefectParams | None:
     if not p.is_file():
         raise ParameterError(f"defect {t!r} is neither a named defect ({', '.join(NAMED_DEFECTS)}) nor a file")
     raw = read_profile_csv(p)  # read at the edge: the model reads no file
-    points = tuple((rail, float(x), float(z)) for rail, (xs, zs) in sorted(raw.items())
+    # read_profile_csv keys its profiles by rail "A"/"B" (it refuses any other rail)
+    points = tuple(cast(ProfilePoint, (rail, float(x), float(z))) for rail, (xs, zs) in sorted(raw.items())
                    for x, z in zip(xs, zs, strict=True))
     return DefectParams(name=str(p), profile=points)
 

@@ -324,7 +324,7 @@ def _context_free(record, ctx, *, factor, window, polarity, keep_stages, note, o
     acc_rec = to_acceleration(record, factor)
     hp = ctx.rolloff if ctx is not None else cf.DEFAULT_SENSOR_HIGHPASS
     est = cf.estimate_context_free(signed(acc_rec.samples, polarity), acc_rec.fs, factor=factor, window=window,
-                                   sensor_highpass=None if hp[0] == 0 else tuple(hp), keep_stages=keep_stages)
+                                   sensor_highpass=None if hp[0] == 0 else (float(hp[0]), int(hp[1])), keep_stages=keep_stages)
     info = {"window": est.window, "flat": est.flat, "nfft": est.nfft, "stages": est.stages}
     res = result_from_method(record, acc_rec, np.asarray(est.displacement_m, float), info, method=est.method,
                              preset=est.preset, params=_jsonable_params(dict(est.params)), factor=factor,

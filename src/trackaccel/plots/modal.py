@@ -127,10 +127,10 @@ def plot_mode_shape(res: ModalResult, mode: int = 0, *, title: str | None = None
     centre = [phi[res.dof(f"sleeper_wc[{i}]")] for i in range(n)]
     ax.plot(xs, centre, "^", color="C2", ms=4, label="sleeper centre")
     wx = res.wheel_x or ()
-    for k, x in enumerate(wx):
+    for k, x_wheel in enumerate(wx):
         lab = f"wheel{k + 1}"
         if lab in res.dof_labels:
-            ax.plot([x], [phi[res.dof(lab)]], "o", color="C0" if k % 2 == 0 else "C1", ms=8, alpha=0.6,
+            ax.plot([x_wheel], [phi[res.dof(lab)]], "o", color="C0" if k % 2 == 0 else "C1", ms=8, alpha=0.6,
                     label=f"wheels on rail {'AB'[k]}" if k < 2 else None)
     ax.axhline(0.0, color="0.8", lw=0.8)
     ax.set_xlim(0, (n + 1) * L)

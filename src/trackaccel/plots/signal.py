@@ -84,8 +84,7 @@ def displacement_figure(
     ax.grid(True, lw=0.3)
     ax.set_xlabel("Time [s]")
     ax.set_ylabel("Displacement [mm] (positive up)")
-    p = result.params
-    hp = p.get("highpass_hz")
+    hp = result.params.get("highpass_hz")
     sub = f"{result.method}" + (f", high-pass {hp:g} Hz" if hp else ", no high-pass")
     ax.set_title(title if title is not None else record_title(r, vehicle=vehicle, speed_kmh=speed_kmh), fontsize=10)
     fig.text(0.99, 0.01, sub, ha="right", va="bottom", fontsize=7, color="0.4")

@@ -81,6 +81,7 @@ def draw_speed_displacement(
     """
     x = obs["speed_kmh"].to_numpy().astype(float)
     y = obs["displacement_mm"].to_numpy().astype(float)
+    reg: Regression | dict
     if stats_row is None:
         reg = speed_regression(x, y, reference_speed_kmh=reference_speed_kmh)
         line = _Line(reg.slope, reg.at_speed, reg.ci_low, reg.ci_high, reg.method, "least squares", reg.band)
@@ -272,8 +273,8 @@ def pooling_check_figure(check: PoolingCheck) -> Figure:
             ax2.annotate(f"rms {r['rms_studentized']:.2f}\nn={r['n']}", (k, 1.0), xycoords=("data", "axes fraction"),
                          ha="center", va="top", fontsize=7)
     ev = check.equal_variance
-    sub = "" if ev.get("p_value") is None else f"\nequal spread across sites (Brown-Forsythe): p = {ev['p_value']:.3f}"
-    ax2.set_title(f"Studentized residuals by site{sub}", fontsize=10)
+    spread = "" if ev.get("p_value") is None else f"\nequal spread across sites (Brown-Forsythe): p = {ev['p_value']:.3f}"
+    ax2.set_title(f"Studentized residuals by site{spread}", fontsize=10)
     ax2.grid(alpha=0.3, axis="y")
     if classes:
         ax2.legend(fontsize=7, loc="lower right")

@@ -228,7 +228,7 @@ class ChainParams:
         unknown = set(d) - names
         if unknown:
             raise ParameterError(f"chain: unknown parameter(s) {', '.join(sorted(unknown))}")
-        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
         return cls(**kw)
 
 
