@@ -3,7 +3,8 @@
 Per bogie, simulated sleeper accelerations (:func:`trackaccel.estimate.templates.bogie_response`,
 passed through the sensor's roll-off) are fitted to the measured acceleration in the band where
 it is reliable (default 2-30 Hz, zero-phase band-pass on both): the load scale of each bogie by
-(regularised) linear least squares, its passing time by cross-correlation, the ballast
+(regularised) linear least squares, its passing time by cross-correlation refined between the
+decimated grid's samples (below), the ballast
 stiffness over a grid (refined by a parabola in log kb, the templates interpolated between grid
 points) and, when asked (``speed_range``), the speed within a bracket around the logged one by a
 time scale of the templates. The displacement is the fitted sum of the bogies' simulated
@@ -25,6 +26,18 @@ The speed
     scale with the smallest band residual (parabola refined) gives the fitted speed. Axle and
     bogie spacings fix the time scale, so the fit does not trade speed against load (which a
     fixed wrong speed would do: the acceleration grows as ``v^2``).
+
+Continuous passing times
+    The fit runs on a decimated grid (:data:`SAMPLES_PER_CYCLE` samples per cycle of the band's
+    top, 33 samples at 32 kHz and 30 Hz: about 1 ms), but a bogie's centre is not held to it:
+    its time is a real number. The correlation's best grid lag is refined by the vertex of the
+    parabola through it and its neighbours (the least-squares time for the current scales: the
+    correlation is the misfit's only time-dependent term), and each design column is the
+    full-rate band-passed template read at the decimated samples' times by linear interpolation
+    (at 32 kHz a 30 Hz band signal has ~1000 samples per cycle: the interpolation error is about
+    1e-6 of it). Held to the grid, a bogie half a step (0.5 ms) off gave peak errors of -4.7 to
+    +2.8 % on noise-free records of the fit's own model (the scales, stiffness and speed trade
+    against the misplacement); docs/accuracy.md "Inverse crime: continuous passing times".
 
 Uncertainty
     ``peak_sigma_rel``: the standard deviation of the downward peak from the record's noise
@@ -137,6 +150,23 @@ def _blend(lo: list[_Template], hi: list[_Template], w: float, *, add: bool = Fa
         else:
             out.append(_Template(a.kind, i0, (1 - w) * on(a, a.acc) + w * on(b, b.acc),
                                  (1 - w) * on(a, a.disp) + w * on(b, b.disp)))
+    return out
+
+
+def _mix(lists: list[list[_Template]], weights: list[float]) -> list[_Template]:
+    """``sum w_i lists[i]`` part by part on the parts' common time axis (beyond a template's
+    ends: acceleration 0, displacement held at its end value)."""
+    out = []
+    for parts in zip(*lists, strict=True):
+        i0 = min(t.i0 for t in parts)
+        idx = np.arange(i0, max(t.i0 + t.acc.size for t in parts))
+        acc = np.zeros(idx.size)
+        disp = np.zeros(idx.size)
+        for t, w in zip(parts, weights, strict=True):
+            src = t.i0 + np.arange(t.acc.size)
+            acc += w * np.interp(idx, src, t.acc, left=0.0, right=0.0)
+            disp += w * np.interp(idx, src, t.disp, left=t.disp[0], right=t.disp[-1])
+        out.append(_Template(parts[0].kind, i0, acc, disp))
     return out
 
 
@@ -270,7 +300,8 @@ def model_fit_displacement(
 
     def components(tmpl_by_spec: dict[BogieSpec, list[_Template]]):
         """(bogie, kind, band-passed decimated acc, its first index rel. to the centre [decimated],
-        displacement, its first index [samples]) of every part of every bogie."""
+        displacement, its first index [samples], rolled-off acc, its first index [samples],
+        band-passed acc at the full rate) of every part of every bogie."""
         done: dict[BogieSpec, list[tuple]] = {}
         for s, tl in tmpl_by_spec.items():
             parts = []
@@ -280,21 +311,30 @@ def model_fit_displacement(
                 if hp is not None:
                     a_t = sps.sosfilt(hp, a_t)
                 i_r0 = t.i0 - pad
-                ph = (-i_r0) % dec  # keep the decimated template on the section's decimated grid
-                parts.append((t.kind, _bandpass(a_t, fs, lo, hi)[ph::dec], (i_r0 + ph) // dec, t.disp, t.i0,
-                              a_t, i_r0))
+                ph = (-i_r0) % dec  # the decimated template of a centre on the section's decimated grid
+                bp = _bandpass(a_t, fs, lo, hi)
+                parts.append((t.kind, bp[ph::dec], (i_r0 + ph) // dec, t.disp, t.i0, a_t, i_r0, bp))
             done[s] = parts
         return [(bi, *p) for bi, s in enumerate(specs) for p in done[s]]
 
     def templates_at(kb: float, sigma: float) -> dict[BogieSpec, list[_Template]]:
+        if kb not in raw and len(kb_grid) >= 3:
+            # Lagrange weights of the three grid points around the nearest one (linear
+            # interpolation between two grid points a factor 1.65 apart biased the fitted kb by
+            # about +2 % and the peak by about -0.6 % on noise-free records of the fit's own model)
+            x = np.log(kb_grid)
+            i = min(max(int(np.argmin(np.abs(x - math.log(kb)))), 1), len(kb_grid) - 2)
+            near = kb_grid[i - 1:i + 2]
+            xs, u = x[i - 1:i + 2], math.log(kb)
+            w3 = [float(np.prod([(u - xs[b]) / (xs[a] - xs[b]) for b in range(3) if b != a])) for a in range(3)]
         if kb in raw:
             base = raw[kb]
-        else:  # between grid points: interpolated in log kb
-            j = int(np.searchsorted(kb_grid, kb))
-            j = min(max(j, 1), len(kb_grid) - 1)
-            k0, k1 = kb_grid[j - 1], kb_grid[j]
+        elif len(kb_grid) < 3:  # between two grid points: interpolated linearly in log kb
+            k0, k1 = kb_grid[0], kb_grid[-1]
             w = (math.log(kb) - math.log(k0)) / (math.log(k1) - math.log(k0))
             base = {s: _blend(raw[k0][s], raw[k1][s], w) for s in uniq}
+        else:  # by the parabola in log kb through the nearest grid point and its neighbours
+            base = {s: _mix([raw[k][s] for k in near], w3) for s in uniq}
         out = {s: _time_scaled(tl, sigma) for s, tl in base.items()}
         if correction and sigma == correction["sigma"]:
             # what time scaling misses (the dip's and the sleeper's own dynamics do not scale
@@ -305,12 +345,18 @@ def model_fit_displacement(
 
     correction: dict[str, Any] = {}
 
-    def place(full: np.ndarray, first: int, size: int) -> np.ndarray:
-        """``full`` (a template) with its first sample at section index ``first``, cut to ``size``."""
+    def place(full: np.ndarray, first: float, size: int, step: int = 1) -> np.ndarray:
+        """``full`` (a template at the full rate) with its first sample at full-rate index
+        ``first`` (a real number: linear interpolation between its samples), read at every
+        ``step``-th index from 0 on, ``size`` values; zero outside."""
         out = np.zeros(size)
-        j0, j1 = max(first, 0), min(first + full.size, size)
+        j0 = max(0, math.ceil(first / step))
+        j1 = min(size, math.floor((first + full.size - 1) / step) + 1)
         if j1 > j0:
-            out[j0:j1] = full[j0 - first:j1 - first]
+            u = np.arange(j0, j1) * step - first
+            i = np.minimum(u.astype(np.int64), full.size - 2)
+            f = u - i
+            out[j0:j1] = full[i] * (1 - f) + full[i + 1] * f
         return out
 
     lam = [0.0, 0.0]  # weights of the load and stiffness priors, set from the noise once (below)
@@ -329,19 +375,34 @@ def model_fit_displacement(
 
     exact_ok = n * len(specs) <= EXACT_DESIGN_SAMPLES
 
+    def vertex(cc: np.ndarray, ok: np.ndarray, pos: np.ndarray) -> float:
+        """Position of the largest ``cc`` where ``ok``, refined by the vertex of the parabola
+        through it and its neighbours (``pos`` in unit steps)."""
+        idx = np.flatnonzero(ok)
+        j = int(idx[np.argmax(cc[idx])])
+        x = float(pos[j])
+        if 0 < j < cc.size - 1:
+            a, b, c = float(cc[j - 1]), float(cc[j]), float(cc[j + 1])
+            den = a - 2 * b + c
+            if den < 0:
+                x += min(0.5, max(-0.5, 0.5 * (a - c) / den))
+        return x
+
     def design(comps, ks, exact=False):
+        """Columns of the bogies centred at full-rate section indices ``ks`` (real numbers)."""
         if not (exact and exact_ok):  # band-passed once, shifted: exact but for the record's edges
-            return np.column_stack([place(c[2], ks[c[0]] + c[3], md) for c in comps])
+            return np.column_stack([place(c[8], ks[c[0]] + c[7], md, dec) for c in comps])
         # each column through the same steps as the record (mean removed, band-passed with the
         # record's edges): a bogie near an edge, whose roll-off tail the record cuts, fits too
         cols = []
         for c in comps:
-            full = place(c[6], start + ks[c[0]] * dec + c[7], n)
+            full = place(c[6], start + ks[c[0]] + c[7], n)
             cols.append(_bandpass(full - full[start:stop].mean(), fs, lo, hi)[start:stop][::dec])
         return np.column_stack(cols)
 
     def locate(comps) -> list[int]:
-        """Bogie centres [decimated samples] found in the record (module docstring)."""
+        """Bogie centres [full-rate samples from the section start] found in the record (module
+        docstring; on the decimated grid, refined by :func:`fit`)."""
         mine = [c for c in comps if c[0] == 0]
         n_t = max(c[2].size for c in mine)
         tmpl = np.zeros(n_t)
@@ -363,10 +424,10 @@ def model_fit_displacement(
             score[max(0, j - sep):j + sep + 1] = -np.inf
         if len(found) < len(specs):  # not enough separate responses: spread the rest evenly
             found += [int((i + 0.5) * md / len(specs)) for i in range(len(found), len(specs))]
-        return sorted(found)
+        return [float(k * dec) for k in sorted(found)]
 
     def fit(comps, ks, kb, refine: bool, exact: bool = False):
-        """Residual (with priors), scales, bogie centres [decimated], design A, displacement D.
+        """Residual (with priors), scales, bogie centres [full-rate samples, real], design A.
         ``exact``: the final design through the record's own edges (:data:`EXACT_DESIGN_SAMPLES`)."""
         kinds = [c[1] for c in comps]
         ks = list(ks)
@@ -377,8 +438,8 @@ def model_fit_displacement(
             cc = sps.correlate(y, tot, mode="full", method="fft")
             lags = np.arange(-(md - 1), md)
             ok = np.abs(lags * dec / fs) <= search
-            shift = int(lags[ok][np.argmax(cc[ok])])
-            ks = [k + shift for k in ks]
+            shift = vertex(cc, ok, lags)
+            ks = [k + shift * dec for k in ks]
             A = design(comps, ks)
         s = solve(A, kinds)
         if refine:
@@ -393,11 +454,12 @@ def model_fit_displacement(
                     for j in mine:
                         c = comps[j]
                         tmpl[c[3] - off:c[3] - off + c[2].size] += s[j] * c[2] if abs(s[j]) > 1e-6 else c[2]
+                    # lags on the grid; the vertex between them is the least-squares centre
                     cc = sps.correlate(y - others, tmpl, mode="full", method="fft")
                     centre = np.arange(-(n_t - 1), md) - off
-                    ok = np.abs((centre - ks[b]) * dec / fs) <= search / 4
+                    ok = np.abs((centre * dec - ks[b]) / fs) <= search / 4
                     if ok.any():
-                        ks[b] = int(centre[ok][np.argmax(cc[ok])])
+                        ks[b] = vertex(cc, ok, centre) * dec
                 A = design(comps, ks)
                 s = solve(A, kinds)
         if exact:
@@ -410,15 +472,14 @@ def model_fit_displacement(
         return res, s, ks, A
 
     def disp_of(comps, ks, s) -> np.ndarray:
-        D = np.column_stack([place(c[4], ks[c[0]] * dec + c[5], m) for c in comps])
-        return D
+        return np.column_stack([place(c[4], ks[c[0]] + c[5], m) for c in comps])
 
     kb_mid = kb_grid[len(kb_grid) // 2]
     comps_mid = components(templates_at(kb_mid, 1.0))
     if t_guess_s:
         if len(t_guess_s) != len(specs):
             raise ParameterError("t_guess_s needs one time per bogie")
-        ks0 = [int(round(tg * fs / dec)) for tg in t_guess_s]
+        ks0 = [float(tg * fs) for tg in t_guess_s]
         search = float(search_s)
         located = "guess"
     else:
@@ -549,7 +610,7 @@ def model_fit_displacement(
     static = [float(s[j]) for j, c in enumerate(comps) if c[1] == "static"]
     info: dict[str, Any] = {
         "nfft": None, "window": (start, stop), "flat": (start, stop), "kb_fit_n_per_m": kb_fit,
-        "scales": [float(v) for v in s], "load_scales": static, "t_fit_s": [k * dec / fs for k in ks],
+        "scales": [float(v) for v in s], "load_scales": static, "t_fit_s": [float(k) / fs for k in ks],
         "band_rms_residual": float(res), "source": source, "template_source": source,
         "speed_kmh": float(speed_kmh) * sigma, "speed_scale": sigma, "n_bogies": len(specs),
         "kb_prior_n_per_m": float(kb_prior[0]), "stiffness_scale": kb_fit / float(kb_prior[0]),
