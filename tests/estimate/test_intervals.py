@@ -100,6 +100,59 @@ def test_derive_model_error_recovers_known_quantiles_and_sigma_scale(tmp_path):
     assert doc["provenance"]["seeds"] == [101] and doc["provenance"]["levels"] == ["none", "fm-tape"]
 
 
+def test_derive_model_error_joint_rule_is_the_narrowest_covering_pair(tmp_path):
+    # a study where the fit's own sigma reveals most of the model error: at "none" the in-model
+    # rows are exact (sigma 0.002), half the mismatch rows are off by up to +/-8 % with sigma 0
+    # (the misfit does not show it) and half by +20 to +60 % with sigma 0.25 (it does); at
+    # "fm-tape" a noise error of 1.5x the reported sigma 0.05 is added to every row
+    rng = np.random.default_rng(11)
+    rows = []
+    for lvl in ("none", "fm-tape"):
+        for i in range(600):
+            cs = "in-model" if i % 3 == 0 else "void"
+            if cs == "in-model":
+                e, sg = 0.0, 0.002
+            elif i % 2:
+                e, sg = rng.uniform(-0.08, 0.08), 0.0
+            else:
+                e, sg = rng.uniform(0.2, 0.6), 0.25
+            if lvl == "fm-tape":
+                sg = math.hypot(sg, 0.05)
+                e = (1 + e) * (1 + rng.normal(0, 0.075)) - 1
+            rows.append({"noise": lvl, "case_set": cs, "site": 1, "vehicle": "gm", "speed_kmh": 80.0, "seed": 101,
+                         "method": "process-record", "true_peak_mm": 1.0, "est_peak_mm": 1 + e, "rel_error": e,
+                         "fit_sigma_rel": sg, "error": None})
+    f = tmp_path / "rows.parquet"
+    pl.DataFrame(rows).write_parquet(f)
+    joint = acc_mod.derive_model_error([f], rule="joint")["methods"]["model-fit"]
+    quant = acc_mod.derive_model_error([f])["methods"]["model-fit"]
+    b, k = joint["bias"], joint["sigma_scale"]
+    m = joint["q975"] - b
+    assert joint["rule"] == "joint" and joint["q025"] == pytest.approx(b - m)
+
+    def cov_width(m_, k_):
+        out = []
+        for lvl in ("none", "fm-tape"):
+            rs = [r for r in rows if r["noise"] == lvl]
+            me = ModelError(b - m_, b + m_, b, "test", k_)
+            ivs = [model_fit_interval(r["fit_sigma_rel"], me) for r in rs]
+            hits = [lo <= 1.0 <= hi for lo, hi in (iv.apply(r["est_peak_mm"]) for iv, r in zip(ivs, rs))]
+            out.append((np.mean(hits), [iv.width_ratio() for iv in ivs]))
+        return min(c for c, _ in out), float(np.median([w for _, ws in out for w in ws]))
+
+    # it covers every level, and it is the narrowest such pair on the grids: a step less
+    # half-width, or a step less sigma scale, no longer covers
+    assert cov_width(m, k)[0] >= 0.95
+    assert m > 0 and cov_width(m - 0.01, k)[0] < 0.95
+    assert k > 1 and cov_width(m, k - 0.05)[0] < 0.95
+    # the +20..60 % rows show in their sigma, so the joint half-width stays below the quantile
+    # rule's upper one (which has to reach the worst of them) and the intervals are narrower
+    assert m < quant["q975"] - quant["bias"] - 0.05
+    assert cov_width(m, k)[1] < cov_width(quant["q975"] - quant["bias"], quant["sigma_scale"])[1]
+    with pytest.raises(Exception, match="rule"):
+        acc_mod.derive_model_error([f], rule="nope")
+
+
 # the records of the held-out check: every site, every vehicle, in-model and mismatch truths
 HELD_OUT = (
     (1, "aqmh4228", 110.0, "void"),

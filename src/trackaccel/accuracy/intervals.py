@@ -95,11 +95,16 @@ MODEL_ERROR_FILE = "model_error.json"
 MODEL_ERROR_SEEDS: tuple[int, ...] = (1,)
 #: Grid of the factor on the fit's own sigma searched by :func:`derive_model_error`.
 SIGMA_SCALE_GRID: tuple[float, ...] = tuple(round(1.0 + 0.05 * i, 2) for i in range(81))
+#: Grid of the model error's half-width about its bias searched by the ``joint`` rule of
+#: :func:`derive_model_error`.
+FLOOR_GRID: tuple[float, ...] = tuple(round(0.01 * i, 2) for i in range(41))
+#: Rules of :func:`derive_model_error`.
+MODEL_ERROR_RULES = ("quantiles", "joint")
 
 
 def derive_model_error(study_files, *, method: str = "process-record", base_level: str = "none",
                        target: float = 0.95, name: str = "model-fit",
-                       seeds: Iterable[int] | None = None) -> dict[str, Any]:
+                       seeds: Iterable[int] | None = None, rule: str = "quantiles") -> dict[str, Any]:
     """The model fit's model-error term from a mismatch-case study, with provenance.
 
     The study (:func:`run_matrix` rows of ``method`` with the case's context, written as
@@ -113,6 +118,15 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
       covers at least ``target`` of the records (in-model and mismatch) at every noisy level of
       the study (``base_level`` is covered by the quantiles' construction; its coverage is
       reported).
+
+    ``rule="joint"`` instead chooses the model error's half-width ``m`` about the bias (``q025 = bias
+    - m``, ``q975 = bias + m``; :data:`FLOOR_GRID`) and ``sigma_scale`` together: of the pairs
+    with which every level (``base_level`` too) is covered at >= ``target``, the one with the
+    narrowest median interval over all the records (ties: the smaller ``m``). The fit's own sigma
+    grows with its misfit, and a truth outside the model leaves a misfit, so part of the model
+    error is carried by the record's own sigma; the mismatch quantiles of the ``quantiles`` rule
+    widen every record's interval by the worst mismatch case's error (kept as
+    ``empirical_q025`` / ``empirical_q975``).
 
     ``seeds`` selects the records the term is derived from (the others stay held out).
 
@@ -144,8 +158,10 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
     base = df.filter((pl.col("noise") == base_level) & pl.col("case_set").is_in(list(MISMATCH_SETS)))
     if base.height < 20:
         raise ParameterError(f"need >= 20 mismatch rows at level {base_level!r}, got {base.height}")
+    if rule not in MODEL_ERROR_RULES:
+        raise ParameterError(f"rule must be one of {', '.join(MODEL_ERROR_RULES)}, got {rule!r}")
     e = base["rel_error"].to_numpy()
-    q = np.quantile(e, [0.025, 0.975])
+    q = q_emp = np.quantile(e, [0.025, 0.975])
     bias = float(e.mean())
     levels = list(dict.fromkeys(df["noise"].to_list()))
 
@@ -165,16 +181,19 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
             cov[lv], wid[lv] = float(np.mean(hits)), float(np.median(ws))
         return cov, wid
 
-    # coverage grows with k: bisect the grid for the first k that reaches the target everywhere
-    # (no noisy level in the study: k stays 1)
-    lo_i, hi_i = 0, (len(SIGMA_SCALE_GRID) - 1 if len(levels) > 1 else 0)
-    while lo_i < hi_i:
-        mid = (lo_i + hi_i) // 2
-        if min(v for lv, v in coverage(SIGMA_SCALE_GRID[mid])[0].items() if lv != base_level) >= target:
-            hi_i = mid
-        else:
-            lo_i = mid + 1
-    k_best = SIGMA_SCALE_GRID[lo_i]
+    if rule == "joint":
+        q, k_best = _joint_floor_and_scale(df, bias, target)
+    else:
+        # coverage grows with k: bisect the grid for the first k that reaches the target everywhere
+        # (no noisy level in the study: k stays 1)
+        lo_i, hi_i = 0, (len(SIGMA_SCALE_GRID) - 1 if len(levels) > 1 else 0)
+        while lo_i < hi_i:
+            mid = (lo_i + hi_i) // 2
+            if min(v for lv, v in coverage(SIGMA_SCALE_GRID[mid])[0].items() if lv != base_level) >= target:
+                hi_i = mid
+            else:
+                lo_i = mid + 1
+        k_best = SIGMA_SCALE_GRID[lo_i]
     cov, wid = coverage(k_best)
     per_set = {}
     for cs in dict.fromkeys(base["case_set"].to_list()):
@@ -182,6 +201,7 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
         per_set[cs] = {"n": int(es.size), "mare": float(np.abs(es).mean()), "bias": float(es.mean()),
                        "max_abs": float(np.abs(es).max())}
     out = {name: {"q025": float(q[0]), "q975": float(q[1]), "bias": bias, "sigma_scale": k_best, "n": int(e.size),
+                  "rule": rule, "empirical_q025": float(q_emp[0]), "empirical_q975": float(q_emp[1]),
                   "case_sets": sorted(set(base["case_set"].to_list()), key=list(MISMATCH_SETS).index),
                   "base_level": base_level, "per_set": per_set, "target_coverage": target,
                   "coverage": cov, "median_width_ratio": wid,
@@ -197,6 +217,48 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
                            "study": "run_matrix(methods={'process-record': ...}, source='model'), single-pass "
                                     "records, one vehicle (two bogies) each",
                            "inputs": [{"file": f, "sha256": file_sha256(f)} for f in files]}}
+
+
+def _joint_floor_and_scale(df, bias: float, target: float) -> tuple[tuple[float, float], float]:
+    """The ``joint`` rule of :func:`derive_model_error`: ((q025, q975), sigma_scale)."""
+    from trackaccel.estimate.interval import Z95
+
+    est = df["est_peak_mm"].to_numpy().astype(float)
+    true = df["true_peak_mm"].to_numpy().astype(float)
+    sg = np.nan_to_num(df["fit_sigma_rel"].fill_null(float("nan")).to_numpy().astype(float), nan=0.0)
+    lv = df["noise"].to_numpy()
+    groups = [lv == x for x in dict.fromkeys(lv.tolist())]
+
+    def score(m: float, k: float) -> tuple[float, float]:
+        """(least coverage over the levels, median width): as model_fit_interval computes them."""
+        half = np.hypot(m, Z95 * k * sg)
+        q_lo = np.maximum(bias - half, -0.99)
+        q_hi = bias + half
+        hit = (est / (1 + q_hi) <= true) & (true <= est / (1 + q_lo))
+        return min(float(hit[g].mean()) for g in groups), float(np.median((1 + q_hi) / (1 + q_lo)))
+
+    best: tuple[float, float, float] | None = None  # (median width, m, k)
+    for m in FLOOR_GRID:
+        if bias - m <= -1:
+            break
+        lo_i, hi_i = 0, len(SIGMA_SCALE_GRID) - 1
+        if score(m, SIGMA_SCALE_GRID[hi_i])[0] < target:
+            continue  # no scale on the grid covers with this floor
+        while lo_i < hi_i:
+            mid = (lo_i + hi_i) // 2
+            if score(m, SIGMA_SCALE_GRID[mid])[0] >= target:
+                hi_i = mid
+            else:
+                lo_i = mid + 1
+        k = SIGMA_SCALE_GRID[lo_i]
+        w = score(m, k)[1]
+        if best is None or w < best[0] - 1e-12:
+            best = (w, m, k)
+    if best is None:
+        raise ParameterError(f"no model-error half-width <= {FLOOR_GRID[-1]} and sigma scale <= "
+                             f"{SIGMA_SCALE_GRID[-1]} covers {target:.0%} of every level")
+    _, m, k = best
+    return (bias - m, bias + m), k
 
 
 def _load_quantiles() -> dict[str, dict[str, Any]]:
