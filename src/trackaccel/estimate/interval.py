@@ -13,10 +13,14 @@ For the model fit ``e`` has two independent parts:
   mismatch cases (truth the fit's model does not contain: a void or hanging sleeper, softer
   pads, a speed off its label, a vehicle without a preset, a finer rail mesh;
   :mod:`trackaccel.synth.cases`) by :func:`trackaccel.accuracy.derive_model_error` and stored
-  with its provenance (seeds, cases, levels, date) in ``src/trackaccel/data/model_error.json``:
+  with its provenance (seeds, cases, levels, date, the command that made it:
+  ``scripts/derive_model_error.py``) in ``src/trackaccel/data/model_error.json``:
   :data:`STUDY_MODEL_ERROR`. It also carries ``sigma_scale``, the factor on the fit's own sigma
-  that the same study needed at its noisiest level for 95 % coverage (the least-squares sigma
-  does not see every noise path). Swap it by passing another :class:`ModelError` (e.g.
+  the study needed for 95 % coverage (the least-squares sigma does not see every noise path).
+  With the stored ``joint`` rule ``q_lo``/``q_hi`` are ``bias -/+ m``, ``m`` and ``sigma_scale``
+  chosen together as the narrowest pair that covers every level of the study (the fit's sigma
+  grows with its misfit, so part of the model error is the record's own); with the
+  ``quantiles`` rule they are the mismatch errors' 2.5/97.5 % quantiles. Swap it by passing another :class:`ModelError` (e.g.
   :func:`model_error_from_stats` of another study); :data:`STAND_IN_MODEL_ERROR` is the
   former stand-in (the in-model study's quantiles of ``error_quantiles.json``).
 
@@ -41,7 +45,8 @@ Z95 = 1.959964
 class ModelError:
     """The relative error of a method's peak that the record cannot show: quantiles and bias.
 
-    q_lo, q_hi : 2.5 % and 97.5 % quantiles of ``e`` (estimate / truth - 1)
+    q_lo, q_hi : lower and upper ends of ``e`` (estimate / truth - 1) for 95 % of records (the
+        2.5/97.5 % quantiles, or ``bias -/+ m`` of the joint rule)
     bias : mean of ``e``
     source : one line: where the numbers come from
     """
