@@ -127,8 +127,9 @@ def test_model_fit_inverse_crime_and_perturbed_model():
     # and kb (35 MN/m) within 15 %
     assert est == pytest.approx(c.true_peak_mm, rel=0.03)
     assert info["kb_fit_n_per_m"] == pytest.approx(35e6, rel=0.15)
-    # the true times are found from guesses 20 ms off (to one 1 ms step of the decimated fit)
-    assert np.allclose(info["t_fit_s"], c.all_bogie_times_s, atol=1.5e-3)
+    # the true times are found from guesses 20 ms off, between the decimated fit's 1.03 ms grid
+    # samples (measured: within 0.15 ms at this low noise; held to the grid up to 0.65 ms)
+    assert np.allclose(info["t_fit_s"], c.all_bogie_times_s, atol=0.3e-3)
     # a model with half the ballast damping: the error grows but stays below 15 %
     d2, _ = mx.model_fit_displacement(c.acc, FS, window=(0, c.acc.size), bogies=(spec,) * len(times),
                                       speed_kmh=110, site=1, zeta_b=0.12, t_guess_s=times)
