@@ -161,7 +161,8 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
     if rule not in MODEL_ERROR_RULES:
         raise ParameterError(f"rule must be one of {', '.join(MODEL_ERROR_RULES)}, got {rule!r}")
     e = base["rel_error"].to_numpy()
-    q = q_emp = np.quantile(e, [0.025, 0.975])
+    q_emp = np.quantile(e, [0.025, 0.975])
+    q: tuple[float, float] = (float(q_emp[0]), float(q_emp[1]))
     bias = float(e.mean())
     levels = list(dict.fromkeys(df["noise"].to_list()))
 

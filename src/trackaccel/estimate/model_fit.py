@@ -400,7 +400,7 @@ def model_fit_displacement(
             cols.append(_bandpass(full - full[start:stop].mean(), fs, lo, hi)[start:stop][::dec])
         return np.column_stack(cols)
 
-    def locate(comps) -> list[int]:
+    def locate(comps) -> list[float]:
         """Bogie centres [full-rate samples from the section start] found in the record (module
         docstring; on the decimated grid, refined by :func:`fit`)."""
         mine = [c for c in comps if c[0] == 0]
