@@ -54,6 +54,7 @@ from trackaccel.accuracy import (
 )
 from trackaccel.accuracy.matrix import _process_record
 from trackaccel.estimate.interval import ModelError
+from trackaccel.provenance import file_sha256
 from trackaccel.synth.cases import MISMATCH_SETS
 from trackaccel.synth.chain import LEVELS
 
@@ -118,6 +119,13 @@ def main() -> None:
         write_rows(res.rows, rows_path)
         doc = derive_model_error([rows_path.as_posix()], base_level=args.base_level,
                                  seeds=[int(x) for x in args.seeds.split(",")], rule=args.rule)
+        # the rows' intervals remade with the derived term (the run used the stored one): the
+        # derivation reads only the peaks and the fit's sigma, so the term is the same, and a
+        # rerun writes the same file
+        st = doc["methods"]["model-fit"]
+        write_rows(rescore_model_fit(res, ModelError(st["q025"], st["q975"], st["bias"], "derived",
+                                                     st["sigma_scale"])).rows, rows_path)
+        doc["provenance"]["inputs"] = [{"file": rows_path.as_posix(), "sha256": file_sha256(rows_path)}]
         doc["provenance"]["made_by"] = "scripts/derive_model_error.py (trackaccel.accuracy.derive_model_error)"
         doc["provenance"]["command"] = ("scripts/derive_model_error.py --seeds " + args.seeds + " --levels "
                                         + args.levels + " --base-level " + args.base_level
