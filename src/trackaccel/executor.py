@@ -15,7 +15,12 @@ Executors
     :class:`concurrent.futures.ProcessPoolExecutor` with ``workers`` processes (default: the
     number of CPUs, ``os.cpu_count()``; 2 on the project's reference machine). Each worker
     watches its parent and exits within about a second when the parent is gone (killed with
-    SIGKILL, say), so no orphaned worker keeps computing or holding memory.
+    SIGKILL, say), so no orphaned worker keeps computing or holding memory. Each worker's BLAS
+    runs on one thread (:data:`WORKER_BLAS_THREADS`): the workers already fill the cores, and a
+    forked worker keeps its parent's BLAS pool of one thread per core, so two workers on two
+    cores ran four BLAS threads that spun waiting for each other (the model fit's 8031 x 24
+    normal equations took 60-260 ms a product instead of 0.25 ms: 3-4 s of CPU per batch run
+    record; benchmarks/bench_batch.py).
 ``"serial"``
     Runs in the calling process, one item after the other. For debugging and tiny jobs.
 ``"dask-local"``
@@ -51,6 +56,11 @@ from typing import Any
 from trackaccel.errors import ParameterError
 from trackaccel.progress import progress_bar
 
+try:  # optional: without it a pool worker keeps the BLAS threads it inherited (slower, same numbers)
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover - a dependency of trackaccel; absent only in an old venv
+    threadpool_limits = None
+
 log = logging.getLogger("trackaccel")
 
 #: Executor specs accepted by :func:`get_executor` (besides ``dask://HOST:PORT``).
@@ -59,6 +69,8 @@ SPECS = ("local", "serial", "dask-local")
 CONNECT_TIMEOUT_S = 1.5
 #: How often a pool worker checks that its parent process is still there [s].
 PARENT_POLL_S = 0.5
+#: BLAS threads of each local pool worker (the pool itself is the parallelism).
+WORKER_BLAS_THREADS = 1
 
 
 def parse_address(spec: str) -> tuple[str, int] | None:
@@ -257,7 +269,7 @@ class LocalPoolExecutor(Executor):
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent,
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
                                              initargs=(os.getpid(),))
         return self._pool
 
@@ -304,6 +316,25 @@ class LocalPoolExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+def _init_worker(parent: int) -> None:
+    """Pool-worker initializer: BLAS on :data:`WORKER_BLAS_THREADS` threads, then
+    :func:`_watch_parent`."""
+    limit_blas_threads(WORKER_BLAS_THREADS)
+    _watch_parent(parent)
+
+
+def limit_blas_threads(n: int) -> bool:
+    """Limit the BLAS libraries loaded in this process to ``n`` threads for the rest of its life.
+
+    Returns False (and changes nothing) when ``threadpoolctl`` is not installed. The numbers do
+    not change with the thread count beyond the last bits of a product's rounding.
+    """
+    if threadpool_limits is None:
+        return False
+    threadpool_limits(limits=int(n), user_api="blas")
+    return True
 
 
 def _watch_parent(parent: int, poll_s: float | None = None) -> None:
