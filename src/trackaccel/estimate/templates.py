@@ -281,7 +281,13 @@ def _model_sleeper_series(res, params):  # pragma: no cover - adapter to the mod
 SOURCES = ("beam", "model")
 
 
-@functools.lru_cache(maxsize=256)
+def same_physics(spec: BogieSpec) -> BogieSpec:
+    """``spec`` without what does not change its response (the ``owner``, provenance only): the
+    content key of a template. The vehicles of a consist repeat (a test day's 24 bogies are 6-12
+    distinct bogies by owner, fewer by physics)."""
+    return dataclasses.replace(spec, owner="") if spec.owner else spec
+
+
 def bogie_response(spec: BogieSpec, speed_kmh: float, site: int | None, kb: float | None = None,
                    fs: float = 32000.0, source: str = "beam", zeta_b: float | None = None, *,
                    track: TrackParams | None = None, defect: DefectParams | None = None,
@@ -315,8 +321,19 @@ def bogie_response(spec: BogieSpec, speed_kmh: float, site: int | None, kb: floa
     Returns
     -------
     Response
-        Cached: treat its arrays as read-only.
+        Cached in this process by content (:func:`same_physics` of the spec and every other
+        argument): treat its arrays as read-only. Bogies of different owners with the same
+        preset, load and spacing share one simulation.
     """
+    vehicle_of(spec)  # a bad spec fails here, its message naming the owner
+    return _bogie_response(same_physics(spec), speed_kmh, site, kb, fs, source, zeta_b, track=track,
+                           defect=defect, dt=dt)
+
+
+@functools.lru_cache(maxsize=256)
+def _bogie_response(spec: BogieSpec, speed_kmh: float, site: int | None, kb: float | None, fs: float,
+                    source: str, zeta_b: float | None, *, track: TrackParams | None,
+                    defect: DefectParams | None, dt: float | None) -> Response:
     if site is not None and site not in (1, 2, 3, 4):
         raise ParameterError(f"site must be 1-4, got {site!r}")
     if not (0 < speed_kmh <= 300):
