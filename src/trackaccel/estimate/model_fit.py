@@ -63,7 +63,7 @@ import numpy as np
 from scipy import signal as sps
 
 from trackaccel.errors import ParameterError
-from trackaccel.estimate.templates import BogieSpec, bogie_response, vehicle_of
+from trackaccel.estimate.templates import BogieSpec, bogie_response, same_physics, vehicle_of
 from trackaccel.model.params import DefectParams, TrackParams
 from trackaccel.signal.window import record_section
 
@@ -274,6 +274,9 @@ def model_fit_displacement(
     if not bogies:
         raise ParameterError("model-fit needs the bogies in the section (bogies=...)")
     specs = as_specs(bogies)
+    for sp in specs:
+        vehicle_of(sp)  # a bad bogie fails here, named by its owner
+    specs = [same_physics(sp) for sp in specs]  # one template and one filtering per distinct bogie
     acc = np.asarray(acc, dtype=float)
     n = acc.size
     start, stop = record_section(n, window)
