@@ -10,6 +10,12 @@ holds no recordings) the runs are first synthesised into a temporary folder with
 :func:`trackaccel.synth.recording.write_run` (CTRAN text, as committed) and their days' tones;
 the synthesis is not timed. Results go to a temporary folder, so the repository is not touched.
 
+Both wall and CPU time (this process and its workers) are printed: on the shared 2-core machine
+CPU time is the robust measure. The in-process baseline, timed after the batch (so the batch
+stays cold): one template model run of the fit's evaluation mode (Newmark at the preset's
+``template_dt``), median of 5; the batch's CPU per run record is printed as a ratio to it
+(``cpu_per_run_record_in_model_runs``), which load on the machine leaves nearly unchanged.
+
 A speed target, not a test: it prints the numbers and never fails the test suite.
 """
 
@@ -42,6 +48,21 @@ def _generate(runs: list[int], folder: Path) -> None:
         write_tone(cat, test, folder)
     for r in runs:
         write_run(cat, r, folder)
+
+
+def _model_run_cpu(repeats: int = 5) -> float:
+    """CPU time [s] of one template model run as the model fit makes it (median of ``repeats``,
+    each at another stiffness so the in-process memo does not answer)."""
+    from trackaccel.estimate.methods import MODEL_FIT_PRESET
+    from trackaccel.estimate.templates import BogieSpec, bogie_response
+
+    times = []
+    for i in range(repeats + 1):
+        c = time.process_time()
+        bogie_response(BogieSpec("gm", 19.3), 100.0, 1, 31.7e6 + 1e4 * i, source="model",
+                       dt=MODEL_FIT_PRESET["template_dt"])
+        times.append(time.process_time() - c)
+    return sorted(times[1:])[repeats // 2]  # the first call may load the compiled kernel
 
 
 def main() -> None:
@@ -95,6 +116,9 @@ def main() -> None:
     res["cold_cpu_time_s"] = round(cold_cpu, 2)
     res["cold_cpu_time_per_run_s"] = round(cold_cpu / n_runs, 3) if n_runs else None
     res["target_under_1s_per_run_record"] = bool(n_runs) and cold.wall_time_s / n_runs < 1.0
+    base = _model_run_cpu()
+    res["baseline_model_run_cpu_s"] = round(base, 4)
+    res["cpu_per_run_record_in_model_runs"] = round(cold_cpu / n_runs / base, 1) if n_runs and base > 0 else None
     res["load_average_1min"] = os.getloadavg()[0]
     if args.keep:
         res["results"] = str(out)
