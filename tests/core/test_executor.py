@@ -282,3 +282,16 @@ def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def _blas_threads(_item: object) -> int:
+    from threadpoolctl import threadpool_info  # deferred: only this test asks a worker
+
+    return max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+
+
+def test_local_pool_workers_run_blas_on_one_thread():
+    # the pool is the parallelism: a worker's BLAS threads (one per core when inherited from the
+    # parent) only spun against the other workers (bench_batch: 3-4 s of CPU per run record)
+    with get_executor("local", workers=2) as ex:
+        assert ex.map(_blas_threads, [0, 1]) == [1, 1]
