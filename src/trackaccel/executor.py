@@ -57,7 +57,7 @@ from trackaccel.errors import ParameterError
 from trackaccel.progress import progress_bar
 
 try:  # optional: without it a pool worker keeps the BLAS threads it inherited (slower, same numbers)
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]  # no py.typed
 except ImportError:  # pragma: no cover - a dependency of trackaccel; absent only in an old venv
     threadpool_limits = None
 
