@@ -32,11 +32,16 @@ import time
 from pathlib import Path
 
 
-def _cpu() -> float:
-    """CPU time of this process and its joined worker processes [s]."""
+def _cpu_split() -> tuple[float, float]:
+    """CPU time [s] of this process and of its joined worker processes."""
     s = resource.getrusage(resource.RUSAGE_SELF)
     c = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+    return s.ru_utime + s.ru_stime, c.ru_utime + c.ru_stime
+
+
+def _cpu() -> float:
+    """CPU time of this process and its joined worker processes [s]."""
+    return sum(_cpu_split())
 
 
 def _generate(runs: list[int], folder: Path) -> None:
@@ -88,9 +93,10 @@ def main() -> None:
         _generate(runs, rec)
         print(f"synthesised runs {runs} into {rec} in {time.perf_counter() - t:.1f} s (not timed)", file=sys.stderr)
     out = tmp / "results"
-    c0 = _cpu()
+    p0, w0 = _cpu_split()
     cold = run_batch(rec, out=out, preset=args.preset, executor=args.executor)
-    cold_cpu = _cpu() - c0
+    p1, w1 = _cpu_split()
+    cold_cpu = (p1 - p0) + (w1 - w0)
     warm = run_batch(rec, out=out, preset=args.preset, executor=args.executor)
     table_rows = cold.rows
     windows = None
@@ -115,6 +121,9 @@ def main() -> None:
     res["cold_wall_time_per_run_s"] = round(cold.wall_time_s / n_runs, 3) if n_runs else None
     res["cold_cpu_time_s"] = round(cold_cpu, 2)
     res["cold_cpu_time_per_run_s"] = round(cold_cpu / n_runs, 3) if n_runs else None
+    # the parent's share is serial (tones, catalog, manifest); the workers' runs in parallel
+    res["cold_cpu_parent_s"] = round(p1 - p0, 2)
+    res["cold_cpu_workers_s"] = round(w1 - w0, 2)
     res["target_under_1s_per_run_record"] = bool(n_runs) and cold.wall_time_s / n_runs < 1.0
     base = _model_run_cpu()
     res["baseline_model_run_cpu_s"] = round(base, 4)
