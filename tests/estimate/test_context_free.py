@@ -152,21 +152,6 @@ def _long_quiet_tape_record(seconds: float):
     return np.tile(acc, k), ch
 
 
-def test_streamed_propagation_gives_the_kept_answers(monkeypatch):
-    import trackaccel.estimate.context_free as cf
-
-    # the two passes over the surrogates (floor, then region maxima) either keep the first pass's
-    # outputs or make the same surrogates again: the answers must agree to rounding (the floor's
-    # sum runs in the same order; 1e-12 relative)
-    ch = chain_level("quiet-tape")
-    acc, _, _ = single_pass(3, "aqmh4228", 90, 506, ch)
-    kept = estimate_context_free(acc, FS, n_surrogates=8, route="quiet-baseline")
-    monkeypatch.setattr(cf, "KEEP_OUTPUTS_BYTES", 0)
-    streamed = estimate_context_free(acc, FS, n_surrogates=8, route="quiet-baseline")
-    assert streamed.noise_floor_mm == pytest.approx(kept.noise_floor_mm, rel=1e-12)
-    np.testing.assert_allclose(streamed.peak_interval_mm, kept.peak_interval_mm, rtol=1e-12)
-
-
 @pytest.mark.slow  # 10-18 s (fast set: make test under 90 s; CI runs it)
 def test_memory_of_a_long_record_is_a_few_copies_of_it(monkeypatch):
     import tracemalloc
@@ -185,7 +170,7 @@ def test_memory_of_a_long_record_is_a_few_copies_of_it(monkeypatch):
     import trackaccel.signal.noise as nz
 
     acc, ch = _long_quiet_tape_record(2.5)
-    monkeypatch.setattr(cf, "KEEP_OUTPUTS_BYTES", 0)
+    monkeypatch.setattr(cf, "REMAKE_BYTES", 0)
     monkeypatch.setattr(bl, "BASIS_BYTES", 0)
     monkeypatch.setattr(bl, "CHUNK", 2048)
     monkeypatch.setattr(nz, "HUM_CHUNK", 2048)

@@ -44,7 +44,9 @@ from trackaccel.signal.baseline import (
     PiecewiseQuietBaselinePlan,
     refine_quiet_spans,
 )
+from trackaccel.signal.double_integration import fft_double_integrate, fft_double_integrate_consuming
 from trackaccel.signal.integrate import METHODS, resolve_params
+from trackaccel.signal.level_max import Staircase, SublevelOrder
 from trackaccel.signal.noise import (
     NoiseEstimate,
     QuietSpans,
@@ -143,6 +145,7 @@ class _Route:
     interval: tuple[float, float] | None = None
     ratio: float | None = None
     shift_mm: tuple[float, float] | None = None  # the noise's 97.5 % bounds up / down on the peak [mm]
+    remake: Any = None  # callable() -> ``disp`` again (the same bits), or None (stages kept)
 
 
 def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, degree, keep_stages) -> _Route:
@@ -154,10 +157,14 @@ def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, deg
     def run(x):
         return plan.apply(x)[0]
 
+    def remake():
+        return plan.apply(acc)[0]
+
     params = {"quiet_spans_samples": [list(s) for s in spans], "degree": int(degree),
               "sensor_highpass": list(sensor_highpass) if sensor_highpass else None, "hum_hz": hum_hz,
               "section_samples": list(info["window"]), "pieces": len(spans) - 1}
-    return _Route(QUIET_BASELINE, disp, info, tuple(info["flat"]), run, None, params)
+    return _Route(QUIET_BASELINE, disp, info, tuple(info["flat"]), run, None, params,
+                  remake=None if keep_stages else remake)
 
 
 def _fft_route(acc: np.ndarray, fs: float, keep_stages: bool) -> _Route:
@@ -168,19 +175,22 @@ def _fft_route(acc: np.ndarray, fs: float, keep_stages: bool) -> _Route:
     f = info.get("flat", sec)
     flat = (int(f[0]), int(f[1]))
 
-    def run(x):
-        return func(x, fs, window=None, **p)[0]
+    def run(x):  # x: a surrogate made for this call: its buffer may become the padded array
+        return (fft_double_integrate_consuming if func is fft_double_integrate else func)(x, fs, **p)[0]
+
+    def remake():
+        return func(acc, fs, window=None, **p)[0]
 
     params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()}
-    return _Route(FALLBACK_PRESET, disp, info, flat, run, pname, {"method": mname, **params})
+    return _Route(FALLBACK_PRESET, disp, info, flat, run, pname, {"method": mname, **params},
+                  remake=None if keep_stages else remake)
 
-
-#: The surrogates' outputs over the pass are kept between the two passes of :func:`_propagate`
-#: when they fit in this many bytes (a 1-2 s record: about 10 MB); beyond it each surrogate is
-#: made and run again in the second pass, so memory stays a few records whatever the length.
-KEEP_OUTPUTS_BYTES = 32 << 20
 
 Surrogates = Callable[[], Iterator[np.ndarray]]
+
+#: A route's displacement larger than this is not kept while its surrogates run (a long record:
+#: it would sit beside each surrogate's transform); it is made again after them, the same bits.
+REMAKE_BYTES = 64 << 20
 
 
 def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None:
@@ -197,10 +207,10 @@ def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None
     and ``max_R`` the noise's own largest excursion).
 
     ``surrogates()`` gives a fresh iterator over the same ``count`` noise records (seeded), one
-    record at a time. R depends on the floor, which needs every surrogate, so this runs in two
-    passes: the floor, then each surrogate's largest excursions over R. The outputs of the first
-    pass are kept for the second when they fit in :data:`KEEP_OUTPUTS_BYTES`, else the second pass
-    makes and runs them again (the same records: the answers are the same either way).
+    record at a time. R depends on the floor, which needs every surrogate, so each output is
+    reduced to its running maxima in the order of the estimate (:mod:`trackaccel.signal.level_max`),
+    from which the maxima over R are read once the floor is known: one pass over the surrogates,
+    the same numbers as the maxima over R themselves, and no output kept.
     """
     f0, f1 = route.flat
     p = excursions(route.disp, f0, f1).down_m
@@ -208,24 +218,27 @@ def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None
     if surrogates is None or count <= 0:
         return
     span = f1 - f0
-    keep = count * span * 8 <= KEEP_OUTPUTS_BYTES
-    kept: list[np.ndarray] = []
+    order = SublevelOrder(route.disp[f0:f1])  # the region below is {disp <= -(p - 3 floor)}
+    dropped = route.remake is not None and route.disp.nbytes > REMAKE_BYTES
+    if dropped:
+        route.disp = np.empty(0)
+    stairs: list[tuple[Staircase, Staircase]] = []
     sq = 0.0
     for x in surrogates():
         nd = route.run(x)[f0:f1]
+        del x  # the next surrogate is made without this one alive
         sq += float(np.dot(nd, nd))
-        if keep:
-            kept.append(nd.copy())
+        stairs.append((order.staircase(nd, negate=True), order.staircase(nd)))
+        del nd
     floor = math.sqrt(sq / (count * span))
     route.floor_mm = 1e3 * floor
-    down = -route.disp[f0:f1]
-    region = down >= p - 3.0 * floor  # where the true peak may lie, given the noise
-    outs = kept if keep else (route.run(x)[f0:f1] for x in surrogates())
-    ups, dns = [], []
-    for nd in outs:
-        r = nd[region]
-        ups.append(float(np.max(-r)))
-        dns.append(float(np.max(r)))
+    # where the true peak may lie, given the noise: -disp >= p - 3 floor
+    if dropped:
+        route.disp = route.remake()
+    size = order.count_le(route.disp[f0:f1], -(p - 3.0 * floor))
+    del order
+    ups = [s_up.max_first(size) for s_up, _ in stairs]
+    dns = [s_dn.max_first(size) for _, s_dn in stairs]
     up = float(np.quantile(ups, 0.975))
     dn = float(np.quantile(dns, 0.975))
     route.shift_mm = (1e3 * up, 1e3 * dn)

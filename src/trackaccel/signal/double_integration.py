@@ -26,8 +26,8 @@ from trackaccel.signal.filters import (
     highpass_zero_phase,
 )
 from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
+from trackaccel.signal.window import detrend_into, hann_halves, padded_length, section_info, section_stages
 from trackaccel.signal.window import prepare_section as _prepare
-from trackaccel.signal.window import section_info, section_stages
 
 log = logging.getLogger("trackaccel")
 
@@ -159,14 +159,7 @@ def fft_double_integrate(
     info = section_info(nfft, sec, taper)
     if not keep_stages and nfft >= LEAN_MIN_NFFT:  # a long record: in the padded buffer itself
         del a1, w, a2
-
-        def factor(k: np.ndarray) -> np.ndarray:
-            return spectrum_factor(k, nfft, float(fs), int(dc_bins), freq_hp, int(order))
-
-        filter_real_inplace(padded, factor)
-        if highpass_hz and highpass_domain == "time":
-            sosfiltfilt_inplace(butter_highpass_sos(float(fs), float(highpass_hz), int(order)), padded)
-        return crop_inplace(padded, lead, n), info
+        return _lean_integrate(padded, lead, n, fs, dc_bins, freq_hp, highpass_hz, highpass_domain, order), info
     spec = np.fft.rfft(padded)
     del padded
     stages: dict[str, Any] = {}
@@ -185,6 +178,62 @@ def fft_double_integrate(
     if keep_stages:
         info["stages"] = stages
     return disp, info
+
+
+def _lean_integrate(padded: np.ndarray, lead: int, n: int, fs: float, dc_bins: int, freq_hp: float,
+                    highpass_hz: float, highpass_domain: str, order: int) -> np.ndarray:
+    """The long-record route on the padded section, in its own buffer (consumed): the
+    displacement's ``n`` samples."""
+    nfft = padded.size
+
+    def factor(k: np.ndarray) -> np.ndarray:
+        return spectrum_factor(k, nfft, float(fs), int(dc_bins), freq_hp, int(order))
+
+    filter_real_inplace(padded, factor)
+    if highpass_hz and highpass_domain == "time":
+        sosfiltfilt_inplace(butter_highpass_sos(float(fs), float(highpass_hz), int(order)), padded)
+    return crop_inplace(padded, lead, n)
+
+
+def fft_double_integrate_consuming(acc: np.ndarray, fs: float, **params: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    """:func:`fft_double_integrate` of the whole record ``acc`` (no window, no stages) that may use
+    ``acc``'s own buffer as its padded array: a long record (FFT length from
+    :data:`LEAN_MIN_NFFT`) owning its buffer is detrended and tapered in place, grown to the FFT
+    length (``realloc``: no second copy), moved to its place in the padding, integrated there and
+    shrunk back to the displacement, which is returned (``acc`` is consumed: the caller must hold
+    no view of it). The same bits as :func:`fft_double_integrate`; anything else goes to it.
+    Used for the noise surrogates of :mod:`trackaccel.estimate.context_free` (each is made for
+    this and dropped after)."""
+    p = {"taper": 2000, "pad": 2000, "detrend": "endpoints", "dc_bins": 1, "highpass_hz": 15.0, "order": 4,
+         "highpass_domain": "time", **params}
+    taper, pad, detrend = int(p["taper"]), int(p["pad"]), p["detrend"]
+    own = (isinstance(acc, np.ndarray) and acc.dtype == np.float64 and acc.ndim == 1 and acc.flags.owndata
+           and acc.base is None and acc.flags.c_contiguous and acc.flags.writeable)
+    hp = float(p["highpass_hz"])
+    if (not own or detrend not in ("endpoints", "mean", "none") or pad < 0 or taper < 0 or acc.size < max(2, taper)
+            or int(p["dc_bins"]) < 1 or p["highpass_domain"] not in ("time", "frequency") or hp < 0
+            or not (np.isfinite(fs) and fs > 0) or padded_length(acc.size, pad) < LEAN_MIN_NFFT):
+        return fft_double_integrate(acc, fs, window=None, **params)
+    n = acc.size
+    nfft = padded_length(n, pad)
+    lead = (nfft - n) // 2
+    info = section_info(nfft, (0, n), taper)
+    detrend_into(acc, detrend, 0, n, acc)  # in place: each block read before it is written
+    if taper:
+        half = taper // 2
+        h = hann_halves(taper)
+        acc[:half] *= h[:half]
+        acc[n - (taper - half) : n] *= h[half:]
+    acc.resize(nfft, refcheck=False)  # grown in place; the new tail is zeros
+    if lead:  # to [lead, lead + n), from the end, in blocks no longer than the shift (none overlaps its source)
+        step = min(1 << 20, lead)
+        for b in range(n, 0, -step):
+            a = max(0, b - step)
+            acc[lead + a : lead + b] = acc[a:b]
+        acc[:lead] = 0.0
+    freq_hp = hp if (hp and p["highpass_domain"] == "frequency") else 0.0
+    return _lean_integrate(acc, lead, n, fs, int(p["dc_bins"]), freq_hp, hp, p["highpass_domain"],
+                           int(p["order"])), info
 
 
 def _finish(raw: np.ndarray, fs: float, lead: int, n: int, highpass_hz: float, highpass_domain: str,

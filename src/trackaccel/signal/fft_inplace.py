@@ -22,6 +22,7 @@ FFT of half the length).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -47,11 +48,21 @@ def _twiddle(a: np.ndarray, n1: int, n2: int, r0: int, r1: int, sign: float) -> 
     a[r0:r1] *= np.exp((sign * 2j * np.pi / m) * ((k1 * j) % m))
 
 
-def _fft4(z: np.ndarray, inverse: bool) -> None:
+def factor_shape(m: int, min_n1: int = 64) -> tuple[int, int] | None:
+    """``(n1, n2)`` with ``n1 n2 = m``, ``n1`` the largest divisor of ``m`` up to ``sqrt(m)``; None
+    when that is below ``min_n1`` (``m`` nearly prime: a row would be most of the signal)."""
+    for n1 in range(math.isqrt(m), min_n1 - 1, -1):
+        if m % n1 == 0:
+            return n1, m // n1
+    return None
+
+
+def _fft4(z: np.ndarray, inverse: bool, shape: tuple[int, int] | None = None) -> None:
     """Forward: natural order -> spectrum at [k1, k2] (bin k1 + n1 k2) of z viewed (n1, n2).
-    Inverse: that layout -> natural order, normalised by 1/m (as ``numpy.fft.ifft``)."""
+    Inverse: that layout -> natural order, normalised by 1/m (as ``numpy.fft.ifft``). ``shape``
+    ``(n1, n2)``: default :func:`_shape` (``m`` a power of two)."""
     m = z.size
-    n1, n2 = _shape(m)
+    n1, n2 = _shape(m) if shape is None else shape
     a = z.reshape(n1, n2)
     cols = max(1, BATCH // n1)
     rows = max(1, BATCH // n2)
@@ -122,4 +133,55 @@ def filter_real_inplace(x: np.ndarray, response: Callable[[np.ndarray], np.ndarr
     return x
 
 
-__all__ = ["BATCH", "PAIR_BATCH", "filter_real_inplace"]
+def irfft_inplace(x: np.ndarray, spectrum: Callable[[int, int], np.ndarray], chunk: int = 1 << 18) -> np.ndarray:
+    """``x[:] = numpy.fft.irfft(X, x.size)`` in ``x``'s own buffer, the spectrum given in pieces.
+
+    ``X`` (the ``x.size / 2 + 1`` bins of a real signal; the imaginary parts of bins 0 and
+    ``x.size / 2`` are ignored, as numpy does) is asked for as ``spectrum(a, b)`` -> ``X[a:b]``, for
+    consecutive ranges from 0, so a random spectrum can be drawn as it is used. The bins are put
+    where the four-step inverse of ``x / 2`` complex points (``n1 n2``, :func:`factor_shape`) wants
+    them, combined pair by pair ``(k, n/2 - k)`` into the half-length spectrum (the inverse of the
+    split in :func:`filter_real_inplace`) and transformed back. To rounding numpy's numbers (a
+    different order of the same sums), with batches of a few MB besides ``x``.
+
+    ``x``: writeable contiguous float64 of even length whose half has a :func:`factor_shape`.
+    """
+    n = x.size
+    shape = factor_shape(n // 2) if n >= 4 and n % 2 == 0 else None
+    if x.dtype != np.float64 or not x.flags.c_contiguous or not x.flags.writeable or shape is None:
+        raise ValueError("irfft_inplace needs a writeable contiguous float64 array of an even length "
+                         "whose half factors (see factor_shape)")
+    m = n // 2
+    n1, n2 = shape
+    z = x.view(np.complex128)
+
+    def pos(k: np.ndarray) -> np.ndarray:  # where bin k of the half-length spectrum goes
+        return (k % n1) * n2 + k // n1
+
+    x_nyq = 0.0
+    for a in range(0, m + 1, chunk):
+        b = min(m + 1, a + chunk)
+        v = np.asarray(spectrum(a, b), dtype=np.complex128)
+        if v.shape != (b - a,):
+            raise ValueError(f"spectrum({a}, {b}) gave shape {v.shape}")
+        if b == m + 1:
+            x_nyq = float(v[-1].real)
+            v, b = v[:-1], m
+        z[pos(np.arange(a, b))] = v
+    x0 = float(z[0].real)
+    z[0] = complex(0.5 * (x0 + x_nyq), 0.5 * (x0 - x_nyq))
+    for a in range(1, m // 2 + 1, PAIR_BATCH):
+        k = np.arange(a, min(m // 2 + 1, a + PAIR_BATCH))
+        pk, pj = pos(k), pos(m - k)
+        xk, xj = z[pk], z[pj]
+        w = np.exp((-1j * np.pi / m) * k)
+        # E = (X[k] + conj X[m-k]) / 2, O = (X[k] - conj X[m-k]) / 2 * conj(W^k); Z = E + i O
+        e = 0.5 * (xk + np.conj(xj))
+        o = 0.5 * (xk - np.conj(xj)) * np.conj(w)
+        z[pk] = e + 1j * o
+        z[pj] = np.conj(e) + 1j * np.conj(o)
+    _fft4(z, inverse=True, shape=shape)
+    return x
+
+
+__all__ = ["BATCH", "PAIR_BATCH", "factor_shape", "filter_real_inplace", "irfft_inplace"]

@@ -17,8 +17,8 @@ from scipy.signal import sosfilt, sosfilt_zi, sosfiltfilt
 BLOCK = 1 << 18
 
 
-def sosfiltfilt_inplace(sos: np.ndarray, x: np.ndarray, block: int = BLOCK) -> np.ndarray:
-    """``x[:] = scipy.signal.sosfiltfilt(sos, x)`` (default odd padding) without the copies.
+def sosfiltfilt_inplace(sos: np.ndarray, x: np.ndarray, block: int = BLOCK, padlen: int | None = None) -> np.ndarray:
+    """``x[:] = scipy.signal.sosfiltfilt(sos, x, padlen=padlen)`` (odd padding) without the copies.
 
     Parameters
     ----------
@@ -28,6 +28,8 @@ def sosfiltfilt_inplace(sos: np.ndarray, x: np.ndarray, block: int = BLOCK) -> n
         Overwritten with the filtered signal.
     block : int
         Samples per ``sosfilt`` call.
+    padlen : int, optional
+        As scipy's: None gives its default length; 0 no extension (the caller extended ``x``).
 
     Returns
     -------
@@ -39,15 +41,25 @@ def sosfiltfilt_inplace(sos: np.ndarray, x: np.ndarray, block: int = BLOCK) -> n
         raise ValueError("sosfiltfilt_inplace needs a writeable 1-D float64 array")
     n_sections = sos.shape[0]
     ntaps = 2 * n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
-    edge = 3 * ntaps  # scipy's default padlen
+    edge = 3 * ntaps if padlen is None else int(padlen)  # scipy's default padlen
     n = x.size
     if n <= edge + 1 or n <= 2 * block:
-        x[:] = sosfiltfilt(sos, x)  # small: scipy's own (and its error for too short a signal)
+        x[:] = sosfiltfilt(sos, x, padlen=padlen)  # small: scipy's own (and its error for too short a signal)
+        return x
+    zi = sosfilt_zi(sos)
+    if edge == 0:  # no extension: forward from x[0], backward from the forward pass's last sample
+        z = zi * x[0:1]
+        for a in range(0, n, block):
+            x[a : a + block], z = sosfilt(sos, x[a : a + block], zi=z)
+        z = zi * x[-1:]
+        for b in range(n, 0, -block):
+            a = max(0, b - block)
+            y, z = sosfilt(sos, x[a:b][::-1], zi=z)
+            x[a:b] = y[::-1]
         return x
     # scipy's odd extension: 2 x[0] - x[edge:0:-1] before, 2 x[-1] - x[-2:-(edge+2):-1] after
     left = 2 * x[0:1] - x[edge:0:-1]
     right = 2 * x[-1:] - x[-2 : -(edge + 2) : -1]
-    zi = sosfilt_zi(sos)
     # forward over left extension, x, right extension
     _, z = sosfilt(sos, left, zi=zi * left[0:1])
     for a in range(0, n, block):

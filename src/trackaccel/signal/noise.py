@@ -47,9 +47,12 @@ from typing import Any
 
 import numpy as np
 from scipy import signal as sps
-from scipy.ndimage import uniform_filter1d
 
 from trackaccel.errors import ParameterError
+from trackaccel.signal.fft_inplace import factor_shape, irfft_inplace
+from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
+from trackaccel.signal.order_stats import quantile
+from trackaccel.signal.sliding_mean import uniform_nearest, uniform_nearest_blocks
 
 Span = tuple[int, int]
 
@@ -59,6 +62,9 @@ DENSITY_BAND_HZ = (1.0, 30.0)
 #: Samples per chunk of the hum fit (:func:`band_envelope`): its columns cost a few MB, not
 #: copies of the record.
 HUM_CHUNK = 1 << 16
+#: Samples per block of the detector's in-place band-pass and of its envelope's running mean
+#: (2 MB of float64): a long record costs its band-pass and its envelope, not their copies.
+BLOCK = 1 << 18
 
 
 @dataclass(frozen=True)
@@ -105,8 +111,7 @@ def band_envelope(acc: np.ndarray, fs: float, band: tuple[float, float] = DETECT
     which would set the detector's floor.
     """
     x = np.asarray(acc, dtype=float)
-    if hum_hz:
-        x = _remove_hum(x, fs, [k * hum_hz for k in (1, 2, 3) if k * hum_hz < fs / 2], hum_rows)
+    n = x.size
     lo, hi = band
     if not 0 < lo < hi < fs / 2:
         raise ParameterError(f"band must satisfy 0 < low < high < fs/2, got {band!r}")
@@ -117,26 +122,39 @@ def band_envelope(acc: np.ndarray, fs: float, band: tuple[float, float] = DETECT
     # (even), and either rings into the ends of a short record.
     sos = sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
     L = int(3 * fs / lo)
-    W = max(8, min(int(0.1 * fs), x.size // 4))
-    ext = []
-    for seg, tt in ((x[:W], -np.arange(L, 0, -1)), (x[-W:], W - 1 + np.arange(1, L + 1))):
+    # memory: one buffer (the record, its extensions) filtered in place, and the envelope; every
+    # step in blocks with the arithmetic of the whole-array one (the same bits as
+    # ``sosfiltfilt(r_[ext, x, ext] - mean, padlen=0)`` and ``sqrt(uniform_filter1d(bp**2))``)
+    buf = np.empty(n + 2 * L)
+    xs = buf[L:L + n]
+    if hum_hz:
+        _remove_hum(x, fs, [k * hum_hz for k in (1, 2, 3) if k * hum_hz < fs / 2], hum_rows, out=xs)
+    else:
+        xs[:] = x
+    W = max(8, min(int(0.1 * fs), n // 4))
+    for seg, tt, dst in ((xs[:W], -np.arange(L, 0, -1), buf[:L]),
+                         (xs[-W:], W - 1 + np.arange(1, L + 1), buf[L + n:])):
         c = np.polyfit(np.arange(W), seg, 1)
-        ext.append(np.polyval(c, tt))
-    xe = np.r_[ext[0], x, ext[1]]
-    bp = sps.sosfiltfilt(sos, xe - x.mean(), padlen=0)[L:L + x.size]
+        dst[:] = np.polyval(c, tt)
+    buf -= xs.mean()
+    sosfiltfilt_inplace(sos, buf, block=BLOCK, padlen=0)
+    bp = xs
     w = max(1, int(round(win_s * fs)))
-    env = np.sqrt(uniform_filter1d(bp**2, w, mode="nearest"))
+    env = uniform_nearest(bp, w, square=True, block=BLOCK)
+    np.sqrt(env, out=env)
     return bp, env
 
 
 def _remove_hum(x: np.ndarray, fs: float, freqs: list[float], rows: np.ndarray | None,
-                chunk: int | None = None) -> np.ndarray:
+                chunk: int | None = None, out: np.ndarray | None = None) -> np.ndarray:
     """``x`` less the sines and cosines at ``freqs`` fitted by least squares over ``rows`` (a
-    boolean mask; default every sample). Normal equations accumulated and the fit removed chunk by
-    chunk: memory of one copy of ``x`` however long (the columns over a 10-minute record would be
-    six copies)."""
+    boolean mask; default every sample), in ``out`` (default a new array; not ``x``). Normal
+    equations accumulated and the fit removed chunk by chunk: memory of one copy of ``x`` however
+    long (the columns over a 10-minute record would be six copies)."""
+    out = np.empty(x.size) if out is None else out
     if not freqs:
-        return x.copy()
+        out[:] = x
+        return out
     chunk = HUM_CHUNK if chunk is None else int(chunk)
     mean = float(x.mean())
     k = 2 * len(freqs)
@@ -159,7 +177,7 @@ def _remove_hum(x: np.ndarray, fs: float, freqs: list[float], rows: np.ndarray |
     sc = np.sqrt(np.diag(G))
     sc[sc == 0] = 1.0
     coef = np.linalg.lstsq(G / np.outer(sc, sc), rhs / sc, rcond=None)[0] / sc
-    out = x.copy()
+    out[:] = x
     for i0 in range(0, x.size, chunk):
         i1 = min(x.size, i0 + chunk)
         out[i0:i1] -= basis(i0, i1) @ coef
@@ -211,24 +229,39 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
         raise ParameterError(f"record of {n} samples is too short to find quiet stretches in")
     # the hum is fitted away from the pass (the sleeper rings at 50-80 Hz under a bogie: a fit
     # over the whole record would spread that over the quiet stretches as a steady sinusoid)
-    _, env0 = band_envelope(x, fs, band, win_s, hum_hz=None)
-    calm = env0 <= 3.0 * np.median(env0)
+    # memory (a long record): at most two record-length float arrays at once besides the input;
+    # the median's scratch is the first band-pass's buffer (the same order statistic as numpy's
+    # own copy), the quantile needs none, and from LEAN_MIN_SAMPLES the masked mean squares are
+    # summed in blocks (to rounding; below it numpy's, the same bits)
+    bp0, env0 = band_envelope(x, fs, band, win_s, hum_hz=None)
+    bp0[:] = env0
+    calm = env0 <= 3.0 * np.median(bp0, overwrite_input=True)
+    del bp0, env0
     bp, env = band_envelope(x, fs, band, win_s, hum_rows=calm if calm.sum() > x.size // 10 else None)
+    del calm
     w = max(1, int(round(win_s * fs)))
-    quiet = env <= np.quantile(env, 0.1)
-    sigma = float(np.sqrt(np.mean(bp[quiet] ** 2)))
+    lean = n >= LEAN_MIN_SAMPLES
+    quiet = env <= quantile(env, 0.1)  # numpy's quantile without its copy of env
+    sigma = math.sqrt(_mean_square(bp, quiet, lean))
+    del quiet
+    near = np.empty(n, dtype=bool)
     for _ in range(8):
         active = env > k * sigma
-        # keep the samples next to activity out of the noise estimate (the envelope's own reach)
-        near = uniform_filter1d(active.astype(float), 3 * w, mode="nearest") > 0
+        # keep the samples next to activity out of the noise estimate (the envelope's own reach):
+        # uniform_filter1d(active, 3 w, mode="nearest") > 0, in blocks
+        for a, b, m in uniform_nearest_blocks(active, 3 * w, block=BLOCK):
+            np.greater(m, 0, out=near[a:b])
+        del active
         rest = ~near
         if rest.sum() < w:
             break
-        new = float(np.sqrt(np.mean(bp[rest] ** 2)))
+        new = math.sqrt(_mean_square(bp, rest, lean))
+        del rest
         if math.isclose(new, sigma, rel_tol=1e-3):
             sigma = new
             break
         sigma = new
+    del bp
     env_max = float(env.max())
     floor = rest_level * env_max
     thr = max(k * sigma, floor)
@@ -250,6 +283,21 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     rests = _interior_rests(env, idx, thr, inner_rest_level * env_max, env_max, fs, margin_s, win_s,
                             int(round(min_rest_s * fs)))
     return QuietSpans(before, after, (first, last), sigma, thr, rests)
+
+
+def _mean_square(x: np.ndarray, mask: np.ndarray, lean: bool) -> float:
+    """``mean(x[mask] ** 2)``: numpy's (a copy of the selection, squared in place) for a short
+    record; for a long one (``lean``) summed in blocks, with no copy (the same to rounding)."""
+    if not lean:
+        r = x[mask]
+        np.square(r, out=r)
+        return float(np.mean(r))
+    sq, cnt = 0.0, 0
+    for a in range(0, x.size, BLOCK):
+        r = x[a : a + BLOCK][mask[a : a + BLOCK]]
+        sq += float(np.dot(r, r))
+        cnt += r.size
+    return sq / cnt if cnt else math.nan
 
 
 def _interior_rests(env: np.ndarray, idx: np.ndarray, thr: float, floor: float, env_max: float, fs: float,
@@ -409,13 +457,27 @@ def psd_on_grid(est: NoiseEstimate, f: np.ndarray, flat_below_hz: float | None =
     return out
 
 
-def _surrogate_amplitudes(est: NoiseEstimate, n: int, fs: float, flat_below_hz: float | None) -> np.ndarray:
-    f = np.fft.rfftfreq(n, 1.0 / fs)
+def _surrogate_amplitudes(est: NoiseEstimate, n: int, fs: float, flat_below_hz: float | None,
+                          a: int = 0, b: int | None = None) -> np.ndarray:
+    """The amplitudes of rfft bins ``a:b`` (default all) of an ``n``-sample surrogate; a block is
+    the same numbers as that block of the whole vector (``rfftfreq``'s own arithmetic)."""
+    nb = n // 2 + 1
+    b = nb if b is None else b
+    f = np.arange(a, b) * (1.0 / (n * (1.0 / fs)))  # as numpy.fft.rfftfreq(n, 1 / fs)
     amp = np.sqrt(n * fs * psd_on_grid(est, f, flat_below_hz) / 4.0)
-    amp[0] = 0.0
-    if n % 2 == 0:
+    if a == 0:
+        amp[0] = 0.0
+    if n % 2 == 0 and b == nb:
         amp[-1] *= math.sqrt(2.0)  # the Nyquist bin is real
     return amp
+
+
+#: From this many samples on (a 2-minute record at 32 kHz), when the record's half-length factors
+#: (:func:`~trackaccel.signal.fft_inplace.factor_shape`), a surrogate is drawn and transformed in
+#: its own buffer (:func:`~trackaccel.signal.fft_inplace.irfft_inplace`): numpy's ``irfft`` holds
+#: the spectrum, the output and about two record lengths of scratch (0.6 GB for a 10-minute
+#: record). Below it numpy's, so short records keep their bits.
+LEAN_MIN_SAMPLES = 1 << 22
 
 
 def _skip_normals(rng: np.random.Generator, count: int, chunk: int = 1 << 20) -> None:
@@ -435,12 +497,27 @@ def iter_noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, see
     generator walks the real parts and a second one, from the same seed and advanced past them,
     the imaginary parts, so row ``i`` is the batch's row ``i``.
     """
-    amp = _surrogate_amplitudes(est, n, fs, flat_below_hz)
-    nb = amp.size
+    nb = n // 2 + 1
     seed_v = seed if isinstance(seed, np.random.SeedSequence) else int(seed)
     rng_re = np.random.default_rng(seed_v)
     rng_im = np.random.default_rng(seed_v)
     _skip_normals(rng_im, int(count) * nb)
+    if n >= LEAN_MIN_SAMPLES and n % 2 == 0 and factor_shape(n // 2) is not None:
+        # a long record: the same draws (in consecutive pieces: the same stream), each piece's
+        # amplitudes made when used, the transform in the record's own buffer (to rounding)
+        def spectrum(a: int, b: int) -> np.ndarray:
+            g = np.empty(b - a, dtype=complex)
+            g.real = rng_re.standard_normal(b - a)
+            g.imag = rng_im.standard_normal(b - a)
+            if b == nb:
+                g[-1] = g[-1].real
+            g *= _surrogate_amplitudes(est, n, fs, flat_below_hz, a, b)
+            return g
+
+        for _ in range(int(count)):
+            yield irfft_inplace(np.empty(n), spectrum)
+        return
+    amp = _surrogate_amplitudes(est, n, fs, flat_below_hz)
     for _ in range(int(count)):
         # filled and scaled in place (the same values as ``amp * (re + 1j im)``): a long record's
         # surrogate costs its spectrum once, not three times
@@ -450,7 +527,9 @@ def iter_noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, see
         if n % 2 == 0:
             g[-1] = g[-1].real
         g *= amp
-        yield np.fft.irfft(g, n)
+        x = np.fft.irfft(g, n)
+        del g  # not kept while the caller uses the record (a long record's spectrum is as large)
+        yield x
 
 
 def noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, seed: int | np.random.SeedSequence,

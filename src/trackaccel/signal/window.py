@@ -258,6 +258,20 @@ def _hann_halves(taper: int) -> np.ndarray:
     return hann_tailed_window(taper, 0, taper, taper)
 
 
+def hann_halves(taper: int) -> np.ndarray:
+    """The ``taper``-point window whose halves are the section's tails (as :func:`prepare_section`)."""
+    return _hann_halves(int(taper))
+
+
+def detrend_into(x: np.ndarray, kind: str, start: int, stop: int, out: np.ndarray) -> None:
+    """``out[:] = detrend(x, kind)[start:stop]`` in blocks, as :func:`prepare_section` does it (the
+    same bits); ``out`` may be ``x`` itself for ``start = 0, stop = x.size`` (each block is read
+    before it is written)."""
+    if kind not in DETRENDS:
+        raise ParameterError(f"detrend must be one of {', '.join(DETRENDS)}, got {kind!r}")
+    _detrend_into(x, kind, start, stop, out)
+
+
 def detrend_(x: np.ndarray, kind: str) -> np.ndarray:
     """:func:`detrend` (the name ``detrend`` is taken by a parameter of :func:`prepare_section`)."""
     return detrend(x, kind)
