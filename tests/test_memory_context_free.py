@@ -97,6 +97,9 @@ def test_maxima_over_every_sublevel_set_from_one_staircase(block, monkeypatch):
     d = np.round(rng.normal(size=5000), 2)  # many ties
     y = rng.normal(size=5000)
     order = SublevelOrder(d)
+    # the order packed to int32 in the argsort's own buffer
+    assert order.order.dtype == np.int32 and np.array_equal(d[order.order], np.sort(d))
+    assert np.array_equal(np.sort(order.order), np.arange(d.size))
     up, dn = order.staircase(y, negate=True), order.staircase(y)
     assert up.pos.size < 200 and dn.pos.size < 200  # a few records, not the record
     for t in [*np.quantile(d, [0.0, 0.001, 0.3, 0.5, 0.99]), d.max(), 0.0, d[17]]:

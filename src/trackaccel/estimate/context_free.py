@@ -44,7 +44,10 @@ from trackaccel.signal.baseline import (
     PiecewiseQuietBaselinePlan,
     refine_quiet_spans,
 )
-from trackaccel.signal.double_integration import fft_double_integrate, fft_double_integrate_consuming
+from trackaccel.signal.double_integration import (
+    fft_double_integrate,
+    fft_double_integrate_consuming,
+)
 from trackaccel.signal.integrate import METHODS, resolve_params
 from trackaccel.signal.level_max import Staircase, SublevelOrder
 from trackaccel.signal.noise import (

@@ -23,6 +23,7 @@ import numpy as np
 
 from trackaccel.errors import InputError, ParameterError, TrackaccelError
 from trackaccel.fsutil import os_error_words
+from trackaccel.io._heap import release_freed_heap
 from trackaccel.record import ChannelMeta, Record, Step
 
 F = TypeVar("F", bound=Callable)
@@ -109,6 +110,7 @@ def reader_boundary(reader: F) -> F:
             raise InputError(given, f"unreadable file (unexpected {_first_line(err)})") from None
         if isinstance(rec, Record):
             check_run_in_name(given, rec)
+        release_freed_heap()  # a text record's parsing pieces (10 minutes: 100-250 MB resident otherwise)
         return rec
 
     return wrapper  # type: ignore[return-value]

@@ -26,7 +26,13 @@ from trackaccel.signal.filters import (
     highpass_zero_phase,
 )
 from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
-from trackaccel.signal.window import detrend_into, hann_halves, padded_length, section_info, section_stages
+from trackaccel.signal.window import (
+    detrend_into,
+    hann_halves,
+    padded_length,
+    section_info,
+    section_stages,
+)
 from trackaccel.signal.window import prepare_section as _prepare
 
 log = logging.getLogger("trackaccel")

@@ -40,15 +40,17 @@ class Staircase:
 
 
 class SublevelOrder:
-    """The samples of ``d`` in increasing order (NaN last), to read ``max(y[d <= t])`` for any ``t``
+    """The samples of ``d`` in increasing order (NaN last; ties in any order), to read ``max(y[d <= t])`` for any ``t``
     from a :class:`Staircase` of ``y``. Holds only the order (4 bytes a sample below 2^31
     samples), not ``d``."""
 
     def __init__(self, d: np.ndarray) -> None:
         d = np.asarray(d, dtype=float)
         self.shape = d.shape
-        idx = np.argsort(d, kind="stable")
-        self.order = idx.astype(np.int32) if d.size < 2**31 else idx
+        # any ascending order will do (the first count_le(d, t) samples are {d <= t}, ties or
+        # not); quicksort sorts the indices in place, a stable sort needs half as much again
+        idx = np.argsort(d, kind="quicksort")
+        self.order = _as_int32_inplace(idx) if d.size < 2**31 else idx
         del idx
 
     @staticmethod
@@ -80,6 +82,22 @@ class SublevelOrder:
             cur = float(run[-1])
         return Staircase(np.concatenate(pos) if pos else np.empty(0, np.int64),
                          np.concatenate(val) if val else np.empty(0))
+
+
+def _as_int32_inplace(idx: np.ndarray) -> np.ndarray:
+    """``idx.astype(numpy.int32)`` (values below 2^31) in ``idx``'s own buffer: the int32 values are
+    packed to its front block by block (each block's source lies beyond what was written) and the
+    buffer is shrunk to them. ``idx`` (a fresh int64 array) is consumed."""
+    n = idx.size
+    if idx.dtype != np.int64 or not idx.flags.owndata or idx.base is not None or n < 2:
+        return idx.astype(np.int32)
+    v = idx.view(np.int32)
+    for a in range(0, n, BLOCK):
+        b = min(n, a + BLOCK)
+        v[a:b] = idx[a:b]  # element j (8 bytes at 8j) is read before 4j.. is written: a <= j
+    del v
+    idx.resize((n + 1) // 2, refcheck=False)  # no view of idx is left
+    return idx.view(np.int32)[:n]
 
 
 __all__ = ["BLOCK", "Staircase", "SublevelOrder"]
