@@ -23,7 +23,7 @@ import numpy as np
 
 from trackaccel.errors import InputError, ParameterError, TrackaccelError
 from trackaccel.fsutil import os_error_words
-from trackaccel.io._heap import release_freed_heap
+from trackaccel.heap import release_freed_heap
 from trackaccel.record import ChannelMeta, Record, Step
 
 F = TypeVar("F", bound=Callable)

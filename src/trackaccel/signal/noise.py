@@ -49,6 +49,7 @@ import numpy as np
 from scipy import signal as sps
 
 from trackaccel.errors import ParameterError
+from trackaccel.heap import release_freed_heap
 from trackaccel.signal.fft_inplace import factor_shape, irfft_inplace
 from trackaccel.signal.filtfilt_inplace import sosfiltfilt_inplace
 from trackaccel.signal.order_stats import quantile
@@ -262,6 +263,8 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
             break
         sigma = new
     del bp
+    if lean:
+        release_freed_heap()  # the blocks' pages (a long record: tens of MB under every later peak)
     env_max = float(env.max())
     floor = rest_level * env_max
     thr = max(k * sigma, floor)
