@@ -228,8 +228,11 @@ def test_estimate_made_again_after_the_surrogates_is_the_same(route, monkeypatch
 def test_every_long_record_path_forced_gives_the_whole_array_answers(route, monkeypatch):
     # the detector in blocks, the surrogates drawn into their own buffers, the FFT route in the
     # padded buffer and the estimate made again: the spans are the same and the numbers agree to
-    # rounding (the in-place transforms sum in another order: ~1e-15 relative measured; 1e-9
-    # leaves room for a region edge moved by it, and is far below any real change)
+    # rounding. The in-place transforms sum in another order (6e-16 of a surrogate's largest
+    # value); fft-5hz passes that on (floor and interval equal, displacement 3e-16), the
+    # quiet-baseline integration (integrator poles, a degree-7 fit) turns it into 2.3e-10 of its
+    # floor (as a change of summation order did: docs/accuracy.md "Memory of a long record").
+    # 1e-8 is 40x that; a wrong bin, twiddle or block edge is an error of order 1
     from trackaccel.estimate import context_free as cf
     from trackaccel.signal import double_integration as di
 
@@ -241,8 +244,8 @@ def test_every_long_record_path_forced_gives_the_whole_array_answers(route, monk
     monkeypatch.setattr(cf, "REMAKE_BYTES", 0)
     got = cf.estimate_context_free(x, FS, n_surrogates=6, route=route)
     assert got.noise["quiet_spans_samples"] == ref.noise["quiet_spans_samples"] and got.method == ref.method
-    assert got.noise_floor_mm == pytest.approx(ref.noise_floor_mm, rel=1e-9)
-    np.testing.assert_allclose(got.peak_interval_mm, ref.peak_interval_mm, rtol=1e-9)
+    assert got.noise_floor_mm == pytest.approx(ref.noise_floor_mm, rel=1e-8)
+    np.testing.assert_allclose(got.peak_interval_mm, ref.peak_interval_mm, rtol=1e-8)
     np.testing.assert_allclose(got.displacement_m, ref.displacement_m, rtol=0, atol=1e-12 * np.max(np.abs(ref.displacement_m)))
 
 
