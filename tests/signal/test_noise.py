@@ -171,3 +171,25 @@ def test_rest_between_two_bogies_is_found_and_none_inside_one():
             assert 0.7 * FS < a < b < (0.7 + gap_s) * FS
         else:
             assert qs.rests == (), qs
+
+
+def test_flank_margin_times_the_basins_rise_not_a_plateau_at_the_threshold():
+    from trackaccel.signal.noise import _flank_margin
+
+    # a flank (from the detected edge into the pass) that idles at 1.05 thresholds for 65 ms
+    # (the trailing uplift lobe plus noise, as on site 1, GM at 120 km/h, quiet-tape seed 2) and
+    # then rises exponentially at gamma = 150 /s to the envelope's peak: the margin is the time
+    # the basin, decaying at that rate, takes from the threshold to the at-rest level,
+    # ln(thr / floor) / gamma = ln(34) / 150 = 23.5 ms. Timing the rise from the threshold itself
+    # gave ~170 ms (the plateau's 65 ms plus the rise to mid). Tolerance 10 %: the rate is read
+    # between two samples of a 32 kHz grid and the rise from ``lo`` to ``mid`` takes ~9 ms.
+    thr, env_max, floor, gamma = 1.0, 15.0, 15.0 * 2e-3, 150.0
+    plateau = np.full(int(0.065 * FS), 1.05 * thr)
+    rise = 1.05 * thr * np.exp(gamma * np.arange(int(0.05 * FS)) / FS)
+    env = np.r_[thr, plateau, np.minimum(rise, env_max)]
+    want = math.log(thr / floor) / gamma
+    got = _flank_margin(env, thr, floor, env_max, FS)
+    assert abs(got - want) < 0.1 * want, (got, want)
+    # a flank that rises at once from the threshold gives the same margin (the plateau is not the basin)
+    env2 = np.r_[thr, np.minimum(1.05 * thr * np.exp(gamma * np.arange(int(0.05 * FS)) / FS), env_max)]
+    assert abs(_flank_margin(env2, thr, floor, env_max, FS) - want) < 0.1 * want

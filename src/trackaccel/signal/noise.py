@@ -342,7 +342,16 @@ def _flank_margin(env_side: np.ndarray, thr: float, floor: float, env_max: float
     above = np.flatnonzero(env_side >= mid)
     if above.size == 0 or above[0] == 0:
         return max_s
-    gamma = math.log(mid / thr) / (above[0] / fs)
+    # the rate is measured from ``lo`` (halfway up from the threshold to ``mid`` in log), not from
+    # the threshold itself: a flank often idles near the threshold for tens of ms (the basin's
+    # trailing uplift lobe and the noise together, the envelope at 1-1.3 thresholds), and timing
+    # the rise from there measures that plateau, not the basin's decay (site 1, GM at 120 km/h,
+    # quiet-tape seed 2: a 65 ms plateau made a 165 ms margin; the truth is at rest 15 ms past the
+    # detection; docs/accuracy.md "The flank margin").
+    lo = math.sqrt(thr * mid)
+    below = above[0] - np.flatnonzero(env_side[above[0]::-1] < lo)
+    i_lo = int(below[0]) + 1 if below.size else 0
+    gamma = math.log(mid / lo) / (max(int(above[0]) - i_lo, 1) / fs)
     return float(min(max_s, math.log(thr / floor) / gamma))
 
 
