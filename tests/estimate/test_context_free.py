@@ -6,6 +6,8 @@ in a 1.25 s record at 32 kHz through :func:`trackaccel.synth.chain.measure` at f
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -204,3 +206,75 @@ def test_the_quiet_baseline_is_kept_until_the_noise_rivals_the_peak():
     finally:
         cf.MEANINGLESS_RATIO = old
     assert f.method == "fft-5hz" and "meaningless" in f.reason and "spans a factor" in f.reason
+
+
+def test_close_bogies_at_speed_stay_on_the_quiet_baseline():
+    from trackaccel.synth.cases import make_pass_case
+
+    # the record that fell back (issue 10): site 1, a GM (bogies 10 m apart) at 120 km/h through
+    # the quiet tape, seed 2, model truth. The sleeper never comes to rest between the bogies
+    # (its uplift lobes fill the 0.2 s gap), so the pass is one integration of ~0.6 s; the
+    # trailing lobe idled at the detector's threshold and the flank margin, timed over that
+    # plateau, put the after-stretch 0.18 s past where the truth is at rest: floor 0.59 mm, the
+    # interval reached 0, fft-5hz (-67 %). With the margin timed on the basin's rise the route
+    # keeps the integration. Tolerance 25 %: the noise floor is ~0.2 mm on a 1.21 mm peak
+    # (measured +19 %, the noise's largest excursion near the peak), against -67 % before; the
+    # interval must cover the truth and span less than MEANINGLESS_RATIO.
+    import trackaccel.estimate.context_free as cf
+
+    c = make_pass_case(1, "gm", 120.0, 2, noise="quiet-tape", case_set="in-model")
+    e = estimate_context_free(c.acc, FS, factor=c.factor, sensor_highpass=(c.chain.rolloff_hz, c.chain.rolloff_order))
+    assert e.method == "quiet-baseline", e.reason
+    assert abs(e.peak_mm - c.true_peak_mm) < 0.25 * c.true_peak_mm, (e.peak_mm, c.true_peak_mm)
+    lo, hi = e.peak_interval_mm
+    assert lo <= c.true_peak_mm <= hi
+    assert e.interval_width_ratio is not None and e.interval_width_ratio < cf.MEANINGLESS_RATIO
+    # the after-stretch starts within 50 ms of where the truth comes to rest (0.1 % of its peak)
+    moving = np.flatnonzero(np.abs(c.truth) > 1e-3 * np.abs(c.truth).max())
+    after0 = e.params["quiet_spans_samples"][-1][0]
+    assert after0 - moving[-1] < 0.05 * FS, (after0 - moving[-1]) / FS
+
+
+def test_integrated_both_ways_the_narrower_interval_wins():
+    import trackaccel.estimate.context_free as cf
+
+    # two bogies 0.6 s apart at 60 km/h (a rest between them) through the quiet tape: the route
+    # integrates in pieces and whole, reports both, and takes the one whose 95 % interval is
+    # narrower (hi / lo; reaching 0 counts as the widest). Then the same record with the pieces'
+    # interval made to lose (the whole pass's propagated last is replaced by a narrower one):
+    # the whole integration is taken. Exact: the rule compares two numbers.
+    ch = chain_level("quiet-tape")
+    r = bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, FS, "beam")
+    n = int(2.2 * FS)
+    t = np.arange(n) / FS
+    acc = np.zeros(n)
+    for tc in (0.7, 1.3):
+        acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+    out = measure(np.r_[np.zeros(int(FS)), acc], ch, np.random.SeedSequence([3, 1]))
+    v = out.volts[int(FS):]
+    x = (v - np.median(v[:3200])) * ch.true_factor
+    e = estimate_context_free(x, FS, factor=ch.true_factor)
+    assert e.method == "quiet-baseline"
+    won, lost = e.candidates["quiet-baseline"], e.candidates[cf.QUIET_BASELINE_OTHER]
+    assert {won["integration"], lost["integration"]} == {"pieces", "whole"}
+    wr = won["interval_width_ratio"] or math.inf
+    lr = lost["interval_width_ratio"] or math.inf
+    assert wr <= lr
+    assert e.params["integration"] == won["integration"]
+    assert e.interval_width_ratio == won["interval_width_ratio"]
+    # make the other integration's interval the narrower one: it must win
+    orig = cf._propagate
+
+    def favour(route, surrogates, count):
+        orig(route, surrogates, count)
+        if route.name == cf.QUIET_BASELINE and route.params["integration"] == lost["integration"]:
+            route.interval = (route.peak_mm / 1.01, route.peak_mm * 1.01)
+            route.ratio = 1.01**2
+
+    cf._propagate = favour
+    try:
+        f = estimate_context_free(x, FS, factor=ch.true_factor)
+    finally:
+        cf._propagate = orig
+    assert f.params["integration"] == lost["integration"]
+    assert f.interval_width_ratio == pytest.approx(1.01**2)

@@ -10,6 +10,7 @@ import pytest
 from trackaccel.errors import ParameterError
 from trackaccel.signal.baseline import refine_quiet_spans
 from trackaccel.signal.noise import (
+    band_envelope,
     displacement_rms_from_psd,
     find_quiet_spans,
     measure_noise,
@@ -193,3 +194,31 @@ def test_flank_margin_times_the_basins_rise_not_a_plateau_at_the_threshold():
     # a flank that rises at once from the threshold gives the same margin (the plateau is not the basin)
     env2 = np.r_[thr, np.minimum(1.05 * thr * np.exp(gamma * np.arange(int(0.05 * FS)) / FS), env_max)]
     assert abs(_flank_margin(env2, thr, floor, env_max, FS) - want) < 0.1 * want
+
+
+def test_rest_between_bogies_is_found_at_the_rest_level_on_a_quiet_chain():
+    # a 24-bit chain's threshold (4 noise RMS) lies far below the rest level of the rests inside
+    # the pass (2 % of the envelope's peak): the gaps are looked for at that level, not at the
+    # threshold. Two GM bogies 0.6 s apart at 60 km/h plus, between them, a 12 Hz ripple at 1.5 %
+    # of the envelope's peak, above the threshold (1.05 % here), below the rest level (a displacement of 1e-4 of the peak
+    # at 12 Hz: the sleeper is at rest in the Milne sense). Before, the ripple stood above the
+    # 24-bit threshold and the gap was not a rest: the whole-run records of the GM and AQMH
+    # vehicles were integrated over 3.6-4.8 s at a floor of ~1 mm.
+    ch = chain_preset("digital-24bit")
+    r = bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, FS, "beam")
+    n = int(2.2 * FS)
+    t = np.arange(n) / FS
+    acc = np.zeros(n)
+    for tc in (0.7, 1.3):
+        acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+    _, env = band_envelope(acc, FS, hum_hz=None)
+    gap = (t > 0.9) & (t < 1.1)
+    acc[gap] += 0.015 * np.sqrt(2) * env.max() * np.sin(2 * np.pi * 12.0 * t[gap]) * np.hanning(gap.sum())
+    out = measure(np.r_[np.zeros(int(FS)), acc], ch, np.random.SeedSequence([3, 1]))
+    v = out.volts[int(FS):]
+    qs = find_quiet_spans((v - np.median(v[:3200])) * ch.true_factor, FS)
+    assert qs.both
+    assert qs.threshold < 0.012 * env.max()  # the structure: the ripple is above the threshold
+    assert len(qs.rests) == 1, qs
+    a, b = qs.rests[0]
+    assert 0.7 * FS < a < b < 1.3 * FS

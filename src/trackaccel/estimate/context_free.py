@@ -11,7 +11,8 @@ What it does with one record (:func:`estimate_context_free`):
    a grid and the noise is too small to dither it.
 3. **Two candidate routes**: the quiet-baseline integration (displacement and velocity at rest in
    both quiet stretches, :func:`trackaccel.signal.baseline.quiet_baseline_integrate`) when the
-   record has both stretches, and the high-pass route ``fft-5hz`` (always possible).
+   record has both stretches (with rests inside the pass, integrated both ways: in pieces between
+   the rests and whole), and the high-pass route ``fft-5hz`` (always possible).
 4. **Each route's noise floor and interval**: the route is linear, so the noise's share of its
    displacement is the route applied to the noise alone. ``n_surrogates`` Gaussian noise records
    with the measured spectrum (seeded; plus re-quantisation errors when the digitiser is not
@@ -20,7 +21,8 @@ What it does with one record (:func:`estimate_context_free`):
    the route's own bias and spread measured on noise-free synthetic passes
    (:data:`METHOD_ERROR`) this gives the 95 % interval of the true peak (see :func:`_propagate`).
 5. **The choice**: the quiet-baseline route, held at rest before, after and in every rest inside
-   the pass (between bogies or vehicles far enough apart), unless the record's noise makes its
+   the pass (between bogies or vehicles far enough apart) or only before and after, whichever
+   gives the narrower 95 % interval on this record, unless the record's noise makes its
    integration meaningless: its 95 % interval reaches 0 or spans more than
    :data:`MEANINGLESS_RATIO`. Only then, or when the record has no quiet stretch on one side, the
    high-pass route ``fft-5hz`` (biased: it keeps about a third of the peak, stable); ``reason``
@@ -82,6 +84,8 @@ METHOD_ERROR: dict[str, tuple[float, float]] = {
 }
 
 QUIET_BASELINE = "quiet-baseline"
+#: Key in ``candidates`` of the quiet-baseline integration not chosen (in pieces or whole).
+QUIET_BASELINE_OTHER = "quiet-baseline-other"
 FALLBACK_PRESET = "fft-5hz"
 #: An interval wider than this (hi / lo) says little: the caveat says so.
 WIDE_RATIO = 2.0
@@ -152,7 +156,9 @@ class _Route:
 
 
 def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, degree, keep_stages) -> _Route:
-    """``spans``: the quiet stretches in order (before, the rests inside the pass, after)."""
+    """``spans``: the quiet stretches in order (before, the rests inside the pass, after); with
+    only the two outer ones the pass is integrated whole (``integration`` "whole"), else piece by
+    piece between neighbouring stretches ("pieces")."""
     plan = PiecewiseQuietBaselinePlan(acc.size, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz,
                                       degree=degree)
     disp, info = plan.apply(acc, keep_stages=keep_stages)
@@ -165,7 +171,8 @@ def _quiet_route(acc: np.ndarray, fs: float, spans, sensor_highpass, hum_hz, deg
 
     params = {"quiet_spans_samples": [list(s) for s in spans], "degree": int(degree),
               "sensor_highpass": list(sensor_highpass) if sensor_highpass else None, "hum_hz": hum_hz,
-              "section_samples": list(info["window"]), "pieces": len(spans) - 1}
+              "section_samples": list(info["window"]), "pieces": len(spans) - 1,
+              "integration": "pieces" if len(spans) > 2 else "whole"}
     return _Route(QUIET_BASELINE, disp, info, tuple(info["flat"]), run, None, params,
                   remake=None if keep_stages else remake)
 
@@ -265,6 +272,13 @@ def _quietest_pieces_noise(x: np.ndarray, fs: float) -> NoiseEstimate | None:
         return measure_noise(x, fs, [(int(i) * w, int(i + 1) * w) for i in pick])
     except ParameterError:
         return None
+
+
+def _width(r: _Route) -> float:
+    """hi / lo of a route's interval; infinite when it reaches 0, 0 when none was propagated."""
+    if r.interval is None:
+        return 0.0
+    return r.ratio if r.ratio is not None else math.inf
 
 
 def _meaningful(r: _Route) -> bool:
@@ -382,6 +396,9 @@ def estimate_context_free(
             rests = [r for r in qs.rests if spans[0][1] < r[0] and r[1] < spans[1][0]] if use_rests else []
             routes.append(_quiet_route(x, fs, [spans[0], *rests, spans[1]], sensor_highpass, hum_hz, degree,
                                        keep_stages))
+            if rests:  # integrated both ways: in pieces between the rests and whole (see step 4)
+                routes.append(_quiet_route(x, fs, [spans[0], spans[1]], sensor_highpass, hum_hz, degree,
+                                           keep_stages))
         except ParameterError:
             if route == QUIET_BASELINE:
                 raise
@@ -404,11 +421,16 @@ def estimate_context_free(
             assert step is not None  # undithered needs a step
             q = iter_quantisation_surrogates(x, fs, step, count, np.random.SeedSequence([int(seed), 11]))
             return (a + b for a, b in zip(it, q, strict=True))
-    qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
-    if qb is not None:
-        _propagate(qb, surrogates, count)
+    qbs = [r for r in routes if r.name == QUIET_BASELINE]
+    for r in qbs:
+        _propagate(r, surrogates, count)
+    # in pieces or whole: the narrower 95 % interval wins (an interval reaching 0 is the widest;
+    # a tie, or no interval at all, keeps the pieces). Pieces between short rests can be less
+    # well determined than one long integration (a degree-7 baseline on 50-100 ms of rest), so
+    # which is better is read off the record's own noise, like the rest of the route.
+    qb = min(qbs, key=_width, default=None)
     for r in routes:
-        if r is qb:
+        if r.name == QUIET_BASELINE:
             continue
         if route == "auto" and qb is not None and _meaningful(qb):
             # the quiet-baseline route is taken: the fallback's peak is reported, its noise spared
@@ -418,16 +440,19 @@ def estimate_context_free(
         _propagate(r, surrogates, count)
     # 5) choice: the quiet-baseline route unless the noise makes its integration meaningless
     if route != "auto":
-        chosen = routes[0]
+        chosen = qb if qb is not None else routes[0]
     else:
         chosen = qb if qb is not None and _meaningful(qb) else routes[-1]
-    qb = next((r for r in routes if r.name == QUIET_BASELINE), None)
     if chosen.name == QUIET_BASELINE:
         if chosen.floor_mm is None:
             reason = "quiet stretches on both sides (noise not propagated)"
         else:
             reason = (f"quiet stretches on both sides; noise floor {chosen.floor_mm:.3g} mm against a peak of "
                       f"{chosen.peak_mm:.3g} mm: integration with the sleeper at rest in both")
+            if len(qbs) > 1:
+                k = chosen.params["pieces"]
+                reason += (f", in {k} pieces between its rests inside the pass (narrower interval than whole)"
+                           if k > 1 else ", whole (narrower interval than in pieces between its rests)")
         caveat = None
     else:
         if route == FALLBACK_PRESET:
@@ -454,11 +479,13 @@ def estimate_context_free(
         disp[w0:w1] = chosen.disp
     else:
         disp[w0:w1] = chosen.disp
-    cands = {r.name: {"peak_mm": r.peak_mm, "noise_floor_mm": r.floor_mm,
-                      "peak_interval_mm": None if r.interval is None else list(r.interval),
-                      "interval_width_ratio": r.ratio,
-                      "noise_bounds_mm": None if r.shift_mm is None else list(r.shift_mm),
-                      "method_error": list(METHOD_ERROR[r.name])} for r in routes}
+    cands = {(r.name if r is qb or r.name != QUIET_BASELINE else QUIET_BASELINE_OTHER):
+             {"peak_mm": r.peak_mm, "noise_floor_mm": r.floor_mm,
+              "peak_interval_mm": None if r.interval is None else list(r.interval),
+              "interval_width_ratio": r.ratio,
+              "noise_bounds_mm": None if r.shift_mm is None else list(r.shift_mm),
+              "method_error": list(METHOD_ERROR[r.name]),
+              **({"integration": r.params["integration"]} if r.name == QUIET_BASELINE else {})} for r in routes}
     params = {**chosen.params, "n_surrogates": int(n_surrogates), "seed": int(seed), "route": route}
     return ContextFreeEstimate(
         displacement_m=disp, method=chosen.name, preset=chosen.preset, params=params,

@@ -283,7 +283,16 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     a0 = last + ma
     before = (0, b1) if b1 >= q_min else None
     after = (a0, n) if n - a0 >= q_min else None
-    rests = _interior_rests(env, idx, thr, inner_rest_level * env_max, env_max, fs, margin_s, win_s,
+    # a rest inside the pass is where the envelope is below ``inner_rest_level`` of its peak (after
+    # the margins); where the noise's threshold lies below that level (a quiet chain), the gaps are
+    # looked for at that level itself, not at the threshold: else a 24-bit record would need the
+    # sleeper at 0.5 % between its bogies and a tape record at 2 %, and the long records the
+    # quietest chains could integrate best would be integrated whole (whole-run digital-24bit:
+    # no rest found between a GM's bogies, a 3.6 s integration, noise floor 1 mm)
+    in_floor = inner_rest_level * env_max
+    in_thr = max(thr, in_floor)
+    idx_in = idx if in_thr == thr else np.flatnonzero(env > in_thr)
+    rests = _interior_rests(env, idx_in, in_thr, in_floor, env_max, fs, margin_s, win_s,
                             int(round(min_rest_s * fs)))
     return QuietSpans(before, after, (first, last), sigma, thr, rests)
 
