@@ -19,7 +19,8 @@ part of it. Activity is an envelope above ``k`` (4) times the noise RMS; the fir
 first active sample, the last axle the last. The deflection basin reaches further than the
 detectable acceleration when the noise hides its tail, so each quiet stretch starts a margin
 away from the activity: the time the envelope, decaying at the rate measured on its own flank
-(the basin's exponential ``exp(-beta |x|)`` at the train's speed), takes to fall from the
+(the basin's exponential ``exp(-beta |x|)`` at the train's speed; timed on the flank's rise above
+the threshold's neighbourhood, where the envelope may idle on a trailing lobe), takes to fall from the
 threshold to the at-rest level (``rest_level``, 0.2 % of the envelope's peak), at most 0.3 s.
 At 60 km/h through tape noise the Winkler basin's uplift lobe (4 % of the peak, 2-4 m beyond the
 axles) has too little acceleration to be seen and can reach into a stretch; its effect on the
@@ -218,7 +219,9 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
         ``rest_level`` of the rests inside the pass (2e-2): a rest there is held by the pieces on
         both sides, and a datum off by 2 % of the peak costs less than the noise an integration
         gathers over the whole pass (its floor is 10-25 % of the peak on a whole vehicle at
-        ``quiet-tape``); at 0.2 % the margins close every gap between a vehicle's bogies.
+        ``quiet-tape``); at 0.2 % the margins close every gap between a vehicle's bogies. Where
+        the threshold lies below this level (a 24-bit chain), the gaps are looked for at this
+        level itself.
 
     Returns
     -------
