@@ -214,11 +214,12 @@ def test_close_bogies_at_speed_stay_on_the_quiet_baseline():
     # the record that fell back (issue 10): site 1, a GM (bogies 10 m apart) at 120 km/h through
     # the quiet tape, seed 2, model truth. The sleeper never comes to rest between the bogies
     # (its uplift lobes fill the 0.2 s gap), so the pass is one integration of ~0.6 s; the
-    # trailing lobe idled at the detector's threshold and the flank margin, timed over that
-    # plateau, put the after-stretch 0.18 s past where the truth is at rest: floor 0.59 mm, the
-    # interval reached 0, fft-5hz (-67 %). With the margin timed on the basin's rise the route
-    # keeps the integration. Tolerance 25 %: the noise floor is ~0.2 mm on a 1.21 mm peak
-    # (measured +19 %, the noise's largest excursion near the peak), against -67 % before; the
+    # trailing lobe made a bump at the detector's threshold, and the flank margin, timed from
+    # the edge on that bump, put the after-stretch 0.18 s past where the truth is at rest: floor
+    # 0.59 mm, the interval reached 0, fft-5hz (-67 %). With the rise timed from where the
+    # envelope last dips below the threshold the route keeps the integration. Tolerance 25 %: the
+    # noise floor is ~0.17 mm on a 1.21 mm peak (measured +16 %, the noise's largest excursion
+    # near the peak), against -67 % before; the
     # interval must cover the truth and span less than MEANINGLESS_RATIO.
     import trackaccel.estimate.context_free as cf
 

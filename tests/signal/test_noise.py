@@ -174,26 +174,28 @@ def test_rest_between_two_bogies_is_found_and_none_inside_one():
             assert qs.rests == (), qs
 
 
-def test_flank_margin_times_the_basins_rise_not_a_plateau_at_the_threshold():
+def test_flank_margin_times_the_main_rise_not_a_bump_at_the_edge():
     from trackaccel.signal.noise import _flank_margin
 
-    # a flank (from the detected edge into the pass) that idles at 1.05 thresholds for 65 ms
-    # (the trailing uplift lobe plus noise, as on site 1, GM at 120 km/h, quiet-tape seed 2) and
-    # then rises exponentially at gamma = 150 /s to the envelope's peak: the margin is the time
-    # the basin, decaying at that rate, takes from the threshold to the at-rest level,
-    # ln(thr / floor) / gamma = ln(34) / 150 = 23.5 ms. Timing the rise from the threshold itself
-    # gave ~170 ms (the plateau's 65 ms plus the rise to mid). Tolerance 10 %: the rate is read
-    # between two samples of a 32 kHz grid and the rise from ``lo`` to ``mid`` takes ~9 ms.
+    # a flank (from the detected edge into the pass) whose edge sits on a small bump: 40 ms at
+    # 1.05 thresholds, a 10 ms dip to 0.8 thresholds, then the main rise at gamma = 150 /s to the
+    # envelope's peak (the trailing uplift lobe of site 1, GM at 120 km/h, quiet-tape seed 2). The
+    # margin is the time the basin, decaying at the main rise's rate, takes from the threshold to
+    # the at-rest level: ln(thr / floor) / gamma = ln(33.3) / 150 = 23 ms. Timing the rise from
+    # the edge gave ~3.4 times that (the bump's 50 ms plus the rise to mid, 9 ms). Tolerance 10 %:
+    # the rise to mid takes 9 ms, read on a 32 kHz grid.
     thr, env_max, floor, gamma = 1.0, 15.0, 15.0 * 2e-3, 150.0
-    plateau = np.full(int(0.065 * FS), 1.05 * thr)
-    rise = 1.05 * thr * np.exp(gamma * np.arange(int(0.05 * FS)) / FS)
-    env = np.r_[thr, plateau, np.minimum(rise, env_max)]
+    t = np.arange(int(0.05 * FS)) / FS
+    rise = np.minimum(thr * np.exp(gamma * t), env_max)
+    env = np.r_[thr, np.full(int(0.04 * FS), 1.05 * thr), np.full(int(0.01 * FS), 0.8 * thr), rise]
     want = math.log(thr / floor) / gamma
     got = _flank_margin(env, thr, floor, env_max, FS)
     assert abs(got - want) < 0.1 * want, (got, want)
-    # a flank that rises at once from the threshold gives the same margin (the plateau is not the basin)
-    env2 = np.r_[thr, np.minimum(1.05 * thr * np.exp(gamma * np.arange(int(0.05 * FS)) / FS), env_max)]
-    assert abs(_flank_margin(env2, thr, floor, env_max, FS) - want) < 0.1 * want
+    # a flank that rises without dipping below the threshold (a basin's slow tail, 60 km/h) is
+    # timed from the edge: its slow rate is the basin's own (gamma = 40 /s here)
+    slow = np.minimum(thr * np.exp(40.0 * np.arange(int(0.2 * FS)) / FS), env_max)
+    want_slow = math.log(thr / floor) / 40.0
+    assert abs(_flank_margin(slow, thr, floor, env_max, FS) - want_slow) < 0.1 * want_slow
 
 
 def test_rest_between_bogies_is_found_at_the_rest_level_on_a_quiet_chain():

@@ -354,16 +354,15 @@ def _flank_margin(env_side: np.ndarray, thr: float, floor: float, env_max: float
     above = np.flatnonzero(env_side >= mid)
     if above.size == 0 or above[0] == 0:
         return max_s
-    # the rate is measured from ``lo`` (halfway up from the threshold to ``mid`` in log), not from
-    # the threshold itself: a flank often idles near the threshold for tens of ms (the basin's
-    # trailing uplift lobe and the noise together, the envelope at 1-1.3 thresholds), and timing
-    # the rise from there measures that plateau, not the basin's decay (site 1, GM at 120 km/h,
-    # quiet-tape seed 2: a 65 ms plateau made a 165 ms margin; the truth is at rest 15 ms past the
-    # detection; docs/accuracy.md "The flank margin").
-    lo = math.sqrt(thr * mid)
-    below = above[0] - np.flatnonzero(env_side[above[0]::-1] < lo)
-    i_lo = int(below[0]) + 1 if below.size else 0
-    gamma = math.log(mid / lo) / (max(int(above[0]) - i_lo, 1) / fs)
+    # the rise is timed from the last time the envelope was below the threshold before it reaches
+    # ``mid``, not from the detected edge: the edge may sit on a small bump of its own (the basin's
+    # trailing uplift lobe plus the noise, at 1-1.3 thresholds) that dips below the threshold again
+    # before the main flank rises; timing from the edge measures that bump as a slow decay (site 1,
+    # GM at 120 km/h, quiet-tape seed 2: a 165 ms margin, the truth at rest 15 ms past the edge).
+    # A flank that rises without dipping (a basin's slow tail at 60 km/h) is timed from the edge.
+    below = np.flatnonzero(env_side[: int(above[0])] < thr)
+    i_lo = int(below[-1]) + 1 if below.size else 0
+    gamma = math.log(mid / thr) / (max(int(above[0]) - i_lo, 1) / fs)
     return float(min(max_s, math.log(thr / floor) / gamma))
 
 
