@@ -294,8 +294,10 @@ def find_quiet_spans(acc: np.ndarray, fs: float, *, band: tuple[float, float] = 
     # no rest found between a GM's bogies, a 3.6 s integration, noise floor 1 mm)
     in_floor = inner_rest_level * env_max
     in_thr = max(thr, in_floor)
-    idx_in = idx if in_thr == thr else np.flatnonzero(env > in_thr)
-    rests = _interior_rests(env, idx_in, in_thr, in_floor, env_max, fs, margin_s, win_s,
+    if in_thr != thr:
+        del idx  # (one index array alive at a time: a long record's activity is most of it)
+        idx = np.flatnonzero(env > in_thr)
+    rests = _interior_rests(env, idx, in_thr, in_floor, env_max, fs, margin_s, win_s,
                             int(round(min_rest_s * fs)))
     return QuietSpans(before, after, (first, last), sigma, thr, rests)
 
