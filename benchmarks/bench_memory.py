@@ -1,7 +1,7 @@
 """Benchmark: peak memory of ``trackaccel ingest`` and ``trackaccel process`` on long text records,
 as a ratio to the size of the text file (issue 11: target <= 3x; it was ~15x).
 
-Run:  .venv/bin/python benchmarks/bench_memory.py [--seconds 60,600] [--keep DIR] [--json]
+Run:  .venv/bin/python benchmarks/bench_memory.py [--seconds 60,600] [--content tone|pass] [--keep DIR] [--json]
 
 For each duration a two-column CTRAN text record (time [s], volts; 32 kHz; a 12-bit quantised
 noisy tone, like the field records) is generated on the fly into a temporary folder (not timed,
@@ -33,23 +33,56 @@ CLI = "from trackaccel.cli import main; main()"
 BASELINE = "import numpy, scipy.signal, pyarrow.parquet, polars, click; import trackaccel.io, trackaccel.cli.process"
 
 
-def write_record(path: Path, seconds: float, seed: int = 11) -> int:
-    """A CTRAN text record of ``seconds`` at 32 kHz (5-decimal time, 12-bit volts); its size [B]."""
-    rng = np.random.default_rng(seed)
-    n = int(round(seconds * FS))
-    step = 10.0 / 4096  # 12-bit converter over +-5 V
+def _write_columns(path: Path, n: int, volts_block) -> int:
+    """Write ``n`` samples at 32 kHz ("%.5f %.6g": a fixed-point time column, as the field
+    records); ``volts_block(a, b)`` gives the volts of samples a..b. Returns the size [B]."""
     chunk = 1 << 20
     with open(path, "w", encoding="ascii", newline="\n") as fh:
         fh.write("time volts\n")
         for a in range(0, n, chunk):
-            i = np.arange(a, min(n, a + chunk))
-            t = i / FS
-            v = 0.8 * np.sin(2 * np.pi * 40.0 * t) + rng.normal(0, 0.05, i.size)
-            v = np.round(v / step) * step
-            # "%.5f %.6g": a fixed-point time column, as the field records
+            b = min(n, a + chunk)
+            t = np.arange(a, b) / FS
+            v = volts_block(a, b)
             fh.write("\n".join(f"{a_:.5f} {b_:.6g}" for a_, b_ in zip(t.tolist(), v.tolist(), strict=True)))
             fh.write("\n")
     return path.stat().st_size
+
+
+def write_record(path: Path, seconds: float, seed: int = 11) -> int:
+    """A CTRAN text record of ``seconds`` at 32 kHz (5-decimal time, 12-bit volts): a noisy 40 Hz
+    tone throughout, so the default route finds no quiet stretch; its size [B]."""
+    rng = np.random.default_rng(seed)
+    step = 10.0 / 4096  # 12-bit converter over +-5 V
+
+    def block(a: int, b: int) -> np.ndarray:
+        t = np.arange(a, b) / FS
+        v = 0.8 * np.sin(2 * np.pi * 40.0 * t) + rng.normal(0, 0.05, b - a)
+        return np.round(v / step) * step
+
+    return _write_columns(path, int(round(seconds * FS)), block)
+
+
+def write_pass_record(path: Path, seconds: float, seed: int = 11, run: int = 97, noise: str = "quiet-tape") -> int:
+    """A CTRAN text record of ``seconds`` at 32 kHz holding one train pass in its middle: the
+    synthetic truth of catalog run ``run`` (its whole consist, the closed-form beam response)
+    padded with rest to ``seconds`` and measured through the ``noise`` chain (roll-off, offset,
+    drift, hum, white noise, 12-bit digitiser), so that the default route finds quiet stretches
+    before and after the pass and takes the quiet-baseline integration; its size [B]."""
+    from trackaccel.bogie_plan import plan_run
+    from trackaccel.catalog import load_catalog
+    from trackaccel.synth.recording import chain_for_test, measure, truth_for_plan
+
+    root = Path(__file__).resolve().parents[1]
+    plan = plan_run(load_catalog(root / "raw" / "catalog"), run)
+    truth = truth_for_plan(plan, source="beam")
+    n = int(round(seconds * FS))
+    acc = np.zeros(n)
+    a0 = max(0, (n - truth.acc.size) // 2)
+    m = min(truth.acc.size, n - a0)
+    acc[a0:a0 + m] = truth.acc[:m]
+    volts = measure(acc, chain_for_test(plan.test, noise), seed).volts
+    del acc
+    return _write_columns(path, n, lambda a, b: volts[a:b])
 
 
 def peak_rss(argv: list[str], env: dict[str, str]) -> tuple[float, float, int, str]:
@@ -71,6 +104,10 @@ def main() -> None:
     ap.add_argument("--presets", default="fft-5hz,thesis,default",
                     help="Presets `process` runs with, comma separated; 'default' gives none (the context-free "
                          "route). Default fft-5hz,thesis,default.")
+    ap.add_argument("--content", choices=("tone", "pass"), default="tone",
+                    help="tone: a noisy tone throughout (no quiet stretch: the default route falls back to "
+                         "fft-5hz); pass: one synthetic train pass (run 97, quiet-tape chain) in the middle of "
+                         "rest, so the default route runs the quiet-baseline integration (default tone).")
     ap.add_argument("--parquet", action=argparse.BooleanOptionalAction, default=True,
                     help="Also run `process` on the Parquet store ingest wrote (default on).")
     args = ap.parse_args()
@@ -85,9 +122,9 @@ def main() -> None:
         d = Path(args.keep) if args.keep else Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         for seconds in (float(s) for s in args.seconds.split(",")):
-            rec = d / f"rec{seconds:g}s.txt"
+            rec = d / (f"rec{seconds:g}s.txt" if args.content == "tone" else f"pass{seconds:g}s.txt")
             if not (args.keep and rec.is_file()):  # a kept record is reused (the generator is seeded)
-                write_record(rec, seconds)
+                (write_record if args.content == "tone" else write_pass_record)(rec, seconds)
             size = rec.stat().st_size / 1e6
             store = d / f"store{seconds:g}"
             runs = {"ingest": [py, "-c", CLI, "ingest", str(rec), "--out", str(store)]}

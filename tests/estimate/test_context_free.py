@@ -279,3 +279,24 @@ def test_integrated_both_ways_the_narrower_interval_wins():
         cf._propagate = orig
     assert f.params["integration"] == lost["integration"]
     assert f.interval_width_ratio == pytest.approx(1.01**2)
+
+
+def test_an_estimate_that_never_goes_down_still_gets_an_interval():
+    """A route whose output lies above zero all through the pass (its down peak clamped to 0)
+    had an empty region R (no sample within 3 floors of a peak it never reaches): numpy's
+    "zero-size array" error escaped as a traceback on a 60 s record with one pass. R is then the
+    estimate's lowest sample: the interval's low end is 0 and its high end the noise's reach."""
+    import trackaccel.estimate.context_free as cf
+
+    n = 4000
+    disp = 2e-3 + 1e-4 * np.sin(np.linspace(0, 6, n))  # never below 1.9 mm up
+    rng = np.random.default_rng(5)
+    noise = [1e-5 * rng.standard_normal(n) for _ in range(8)]  # floor ~ 0.01 mm, far below 1.9 mm
+
+    route = cf._Route("quiet-baseline", disp, {}, (0, n), lambda x: x, None, {})
+    cf._propagate(route, lambda: iter(noise), len(noise))
+    assert route.peak_mm == 0.0
+    lo, hi = route.interval
+    assert lo == 0.0
+    # the noise alone moves the peak by at most ~4 sigma of 1e-5 m: a high end of a few hundredths of a mm
+    assert 0.0 < hi < 0.1

@@ -223,7 +223,9 @@ def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None
     the same numbers as the maxima over R themselves, and no output kept.
     """
     f0, f1 = route.flat
-    p = excursions(route.disp, f0, f1).down_m
+    ex = excursions(route.disp, f0, f1)
+    p = ex.down_m
+    lowest = float(route.disp[ex.i_down])  # the estimate's own minimum (above 0 when it never goes down)
     route.peak_mm = 1e3 * p
     if surrogates is None or count <= 0:
         return
@@ -245,7 +247,10 @@ def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None
     # where the true peak may lie, given the noise: -disp >= p - 3 floor
     if dropped:
         route.disp = route.remake()
-    size = order.count_le(route.disp[f0:f1], -(p - 3.0 * floor))
+    # an estimate that never goes down (p clamped to 0) above the noise has no sample in that
+    # region: the region is then its own lowest sample (R never empty; unchanged otherwise, as
+    # lowest = -p <= -(p - 3 floor) whenever p > 0)
+    size = order.count_le(route.disp[f0:f1], max(-(p - 3.0 * floor), lowest))
     del order
     ups = [s_up.max_first(size) for s_up, _ in stairs]
     dns = [s_dn.max_first(size) for _, s_dn in stairs]
