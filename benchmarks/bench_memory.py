@@ -93,7 +93,9 @@ def peak_rss(argv: list[str], env: dict[str, str]) -> tuple[float, float, int, s
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    return usage.ru_maxrss / 1024.0, time.perf_counter() - t0, proc.returncode, (lines[-1] if lines else "")
+    # ru_maxrss is in KiB; MB here are 10^6 bytes, as the file sizes (before 2026-12-24 the peak was
+    # in MiB against files in MB, which understated every ratio by 4.9 %)
+    return usage.ru_maxrss * 1024 / 1e6, time.perf_counter() - t0, proc.returncode, (lines[-1] if lines else "")
 
 
 def main() -> None:
@@ -110,7 +112,12 @@ def main() -> None:
                          "rest, so the default route runs the quiet-baseline integration (default tone).")
     ap.add_argument("--parquet", action=argparse.BooleanOptionalAction, default=True,
                     help="Also run `process` on the Parquet store ingest wrote (default on).")
+    ap.add_argument("--write", nargs=3, metavar=("PATH", "SECONDS", "CONTENT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.write:  # the generator's own child process (see below)
+        path, seconds, content = args.write
+        (write_record if content == "tone" else write_pass_record)(Path(path), float(seconds))
+        return
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[1] / "src")
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -124,7 +131,11 @@ def main() -> None:
         for seconds in (float(s) for s in args.seconds.split(",")):
             rec = d / (f"rec{seconds:g}s.txt" if args.content == "tone" else f"pass{seconds:g}s.txt")
             if not (args.keep and rec.is_file()):  # a kept record is reused (the generator is seeded)
-                (write_record if args.content == "tone" else write_pass_record)(rec, seconds)
+                # generated in a child process: a child's ru_maxrss counts the pages of the parent
+                # it was forked from, so a parent that had held the generator's arrays (the pass
+                # record's chain: ~1.8 GB) would inflate every measurement after it
+                subprocess.run([py, str(Path(__file__).resolve()), "--write", str(rec), f"{seconds!r}", args.content],
+                               env=env, check=True)
             size = rec.stat().st_size / 1e6
             store = d / f"store{seconds:g}"
             runs = {"ingest": [py, "-c", CLI, "ingest", str(rec), "--out", str(store)]}

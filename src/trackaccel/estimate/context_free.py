@@ -264,6 +264,20 @@ def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None
     route.ratio = hi / lo if lo > 0 else None
 
 
+def _park_others(routes: list[_Route], keep: _Route | None) -> None:
+    """Drop the displacement of every route but ``keep`` that can make it again and is larger
+    than :data:`REMAKE_BYTES` (a long record: each is a record-length array); :func:`_unpark`
+    makes it again, the same bits."""
+    for r in routes:
+        if r is not keep and r.remake is not None and r.disp.size and r.disp.nbytes > REMAKE_BYTES:
+            r.disp = np.empty(0)
+
+
+def _unpark(r: _Route) -> None:
+    if r.disp.size == 0 and r.remake is not None:
+        r.disp = r.remake()
+
+
 def _quietest_pieces_noise(x: np.ndarray, fs: float) -> NoiseEstimate | None:
     """Noise of the quietest tenth of the record, in 50 ms pieces (at least two)."""
     w = int(0.05 * fs)
@@ -428,6 +442,8 @@ def estimate_context_free(
             return (a + b for a, b in zip(it, q, strict=True))
     qbs = [r for r in routes if r.name == QUIET_BASELINE]
     for r in qbs:
+        _unpark(r)
+        _park_others(routes, r)  # a long record's other candidates are not kept beside the surrogates
         _propagate(r, surrogates, count)
     # in pieces or whole: the narrower 95 % interval wins (an interval reaching 0 is the widest;
     # a tie, or no interval at all, keeps the pieces). Pieces between short rests can be less
@@ -440,8 +456,12 @@ def estimate_context_free(
         if route == "auto" and qb is not None and _meaningful(qb):
             # the quiet-baseline route is taken: the fallback's peak is reported, its noise spared
             f0, f1 = r.flat
+            _unpark(r)
             r.peak_mm = 1e3 * excursions(r.disp, f0, f1).down_m
+            _park_others(routes, qb)  # only the quiet route's output is needed now
             continue
+        _unpark(r)
+        _park_others(routes, r)
         _propagate(r, surrogates, count)
     # 5) choice: the quiet-baseline route unless the noise makes its integration meaningless
     if route != "auto":
@@ -478,11 +498,13 @@ def estimate_context_free(
         wide = (f"the 95 % interval [{lo:.3g}, {hi:.3g}] mm "
                 f"{'reaches 0' if chosen.ratio is None else f'spans a factor of {chosen.ratio:.2g}'}: it says little")
         caveat = wide if caveat is None else f"{caveat}; {wide}"
-    disp = np.zeros(n)
+    _park_others(routes, chosen)
+    _unpark(chosen)
     s0, s1 = (int(v) for v in chosen.info.get("window", (0, m)))
-    if chosen.name == QUIET_BASELINE:
-        disp[w0:w1] = chosen.disp
+    if (w0, w1) == (0, n):
+        disp = chosen.disp  # the whole record: the route's own array (no second copy of a long record)
     else:
+        disp = np.zeros(n)
         disp[w0:w1] = chosen.disp
     cands = {(r.name if r is qb or r.name != QUIET_BASELINE else QUIET_BASELINE_OTHER):
              {"peak_mm": r.peak_mm, "noise_floor_mm": r.floor_mm,
