@@ -76,11 +76,15 @@ DEFAULT_SENSOR_HIGHPASS: tuple[float, int] = (1.0, 2)
 #: |error - bias| over the calibration set. No seed of the tests or of the study tables is among
 #: them.
 METHOD_ERROR: dict[str, tuple[float, float]] = {
-    # 89 passes with both quiet stretches (of 96): bias +0.7 %, sd 1.9 %, p95 |e - b| 5.3 %,
-    # max 7.9 % (site 2 at 60 km/h: the basin's uplift lobe reaches into a quiet stretch)
-    "quiet-baseline": (0.007, 0.053),
-    # 96 passes: bias -67.2 %, sd 7.8 %, max |e - b| 14.6 % (p95 not recorded; the max is used)
-    "fft-5hz": (-0.672, 0.146),
+    # re-derived 2026-12-24 by scripts/derive_method_error.py on the study's tapered model truths
+    # (12 site/vehicle/speed combinations, every case set, calibration seeds 101-102,
+    # digital-24bit, the route forced): 165 passes with both quiet stretches (of 168): bias
+    # +1.8 %, sd 3.3 %, p95 |e - b| 6.4 %, max 13.4 %. Before: beam-truth single bogies, +0.7 %,
+    # 5.3 % (bench_context_free.py --calibrate)
+    "quiet-baseline": (0.018, 0.064),
+    # 168 passes: bias -65.4 %, sd 8.5 %, max |e - b| 20.5 % (the max is used, as before: -67.2 %,
+    # 14.6 % on the beam-truth bogies)
+    "fft-5hz": (-0.654, 0.205),
 }
 
 QUIET_BASELINE = "quiet-baseline"
