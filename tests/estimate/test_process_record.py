@@ -235,3 +235,39 @@ def test_record_context_validates():
         RecordContext(bogies=(), t_guess_s=(0.1,))
     assert not RecordContext(speed_kmh=90).fittable and RecordContext(speed_kmh=90).missing() == ["vehicle"]
     assert np.isclose(RecordContext(site=2).kb_prior()[0], 17e6)
+
+
+def test_a_record_scaled_first_gives_the_same_answer(sp):
+    """`trackaccel process FILE --factor F` scales the record before process_record, so that the
+    volts of a long record can go before the work (issue 11: one record-length copy fewer). The
+    scaled record with the same F gives the same numbers, JSON keys and history; another factor
+    is still refused."""
+    from trackaccel.signal.integrate import to_acceleration
+
+    volts = process_record(sp.record, factor=sp.factor).to_dict()
+    acc = to_acceleration(sp.record, sp.factor)
+    scaled = process_record(acc, factor=sp.factor).to_dict()
+    assert scaled.keys() == volts.keys()
+    for k in ("peak_down_mm", "peak_interval_mm", "noise", "noise_floor_mm", "calibration_factor", "method",
+              "history"):
+        assert scaled[k] == volts[k], k
+    assert scaled["calibration_factor"] == sp.factor
+    with pytest.raises(ParameterError, match="already in m/s\\^2"):
+        process_record(acc, factor=1.01 * sp.factor)
+
+
+def test_process_command_scales_first_and_reports_the_library_numbers(sp, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from trackaccel.cli import main
+
+    path = tmp_path / "rec.parquet"
+    write_parquet(sp.record, path)
+    out = CliRunner().invoke(main, ["process", str(path), "--factor", repr(sp.factor), "--json"])
+    assert out.exit_code == 0, out.output
+    got = json.loads(out.stdout)
+    want = process_record(sp.record, factor=sp.factor).to_dict()
+    for k in ("peak_down_mm", "peak_interval_mm", "noise_floor_mm", "calibration_factor", "method"):
+        assert got[k] == pytest.approx(want[k]), k

@@ -24,6 +24,7 @@ from trackaccel.estimate.process import process_record
 from trackaccel.io import read, write_parquet
 from trackaccel.io.calibration import load_calibration
 from trackaccel.provenance import provenance
+from trackaccel.signal.integrate import to_acceleration
 
 log = logging.getLogger("trackaccel")
 
@@ -234,6 +235,11 @@ def process(file, factor, calibration_path, window, highpass_hz, taper, pad, met
         raise ParameterError(_flag_names(str(err))) from None
     if ctx is not base:
         note = f"{note} + user" if base is not None else "user context"
+    if factor is not None and rec.units == "V" and stages_path is None:
+        # scaled here, so that the volts are let go before the work: a long record then holds one
+        # copy of itself, not two (issue 11). process_record sees the scale step with this factor
+        # and reports the same numbers (the stage figure, which shows the volts, keeps them)
+        rec = to_acceleration(rec, factor)
     res = process_record(rec, context=ctx, method=method, preset=preset, factor=factor, window=win,
                          polarity=int(polarity), keep_stages=stages_path is not None, note=note, **given_fft)
     if res.caveat and (method is None and preset is None):

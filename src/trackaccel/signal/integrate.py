@@ -266,17 +266,29 @@ def signed(samples: np.ndarray, polarity: int) -> np.ndarray:
     return samples if polarity == 1 else -samples
 
 
+def _scaled_by(record: Record) -> float | None:
+    """The factor of the record's last volts-to-m/s^2 step, if it has one."""
+    for step in reversed(record.history):
+        if step.name == "scale" and step.params.get("to") == "m/s^2":
+            f = step.params.get("factor")
+            return float(f) if isinstance(f, (int, float)) else None
+    return None
+
+
 def to_acceleration(record: Record, factor: float | None = None) -> Record:
     """Volts to m/s^2 by the calibration factor (thesis 4.9.2); an m/s^2 record passes through.
 
     Parameters
     ----------
     record : Record
-        Units ``V`` (needs ``factor``) or ``m/s^2``.
+        Units ``V`` (needs ``factor``) or ``m/s^2`` (then no factor, or the very factor its last
+        scale step was made with: a record scaled by :func:`to_acceleration` passes through).
     factor : float [m/s^2 per V]
         From the tone calibration (:func:`trackaccel.signal.calibrate.calibrate`).
     """
     if record.units == "m/s^2":
+        if factor is not None and _scaled_by(record) == float(factor):
+            return record  # already scaled by this very factor (its last scale step says so)
         if factor is not None:
             raise ParameterError(f"{record.meta.source or '<record>'}: record is already in m/s^2; a calibration factor does not apply")
         return record
@@ -386,7 +398,7 @@ def result_from_method(record: Record, acc_rec: Record, disp: np.ndarray, info: 
         method=method,
         preset=preset,
         params=p,
-        factor=None if record.units == "m/s^2" or factor is None else float(factor),
+        factor=None if factor is None else float(factor),  # an m/s^2 record has one only if scaled by it
         window=sec,  # type: ignore[arg-type]
         peak_region=flat,  # type: ignore[arg-type]
         peaks=ex,
