@@ -56,10 +56,7 @@ from typing import Any
 from trackaccel.errors import ParameterError
 from trackaccel.progress import progress_bar
 
-try:  # optional: without it a pool worker keeps the BLAS threads it inherited (slower, same numbers)
-    from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]  # no py.typed
-except ImportError:  # pragma: no cover - a dependency of trackaccel; absent only in an old venv
-    threadpool_limits = None
+from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]  # no py.typed
 
 log = logging.getLogger("trackaccel")
 
@@ -319,22 +316,11 @@ class LocalPoolExecutor(Executor):
 
 
 def _init_worker(parent: int) -> None:
-    """Pool-worker initializer: BLAS on :data:`WORKER_BLAS_THREADS` threads, then
+    """Pool-worker initializer: BLAS on :data:`WORKER_BLAS_THREADS` threads for the rest of the
+    worker's life (the numbers do not change beyond the last bits of a product's rounding), then
     :func:`_watch_parent`."""
-    limit_blas_threads(WORKER_BLAS_THREADS)
+    threadpool_limits(limits=WORKER_BLAS_THREADS, user_api="blas")
     _watch_parent(parent)
-
-
-def limit_blas_threads(n: int) -> bool:
-    """Limit the BLAS libraries loaded in this process to ``n`` threads for the rest of its life.
-
-    Returns False (and changes nothing) when ``threadpoolctl`` is not installed. The numbers do
-    not change with the thread count beyond the last bits of a product's rounding.
-    """
-    if threadpool_limits is None:
-        return False
-    threadpool_limits(limits=int(n), user_api="blas")
-    return True
 
 
 def _watch_parent(parent: int, poll_s: float | None = None) -> None:
