@@ -16,12 +16,14 @@ the truths from the bundled model (tapered to rest, :func:`trackaccel.synth.case
    (void, hanging, soft-pad, speed-off, no-preset-vehicle, fine-mesh), at every noise level
    (``none``, ``digital-24bit``, ``quiet-tape``, ``fm-tape``). Rows: ``OUT/derivation_rows.parquet``.
 2. **The term**: :func:`trackaccel.accuracy.derive_model_error` of those rows, rule ``--rule``
-   (default ``joint``): the bias is the mean peak error over the mismatch records at
-   ``--base-level`` (default ``digital-24bit``: the model error with next to no noise); the
-   half-width about it and the factor on the fit's own sigma are the pair with the narrowest
-   median interval that covers >= 95 % of the derivation records at every level (rule
+   (default ``separate``): the fit's own sigma as it is (the record's noise, calibrated on
+   in-model records), the model error its own term in ``log(1 + e)``: the bias is the mean peak
+   error over the mismatch records at ``--base-level`` (default ``digital-24bit``: the model
+   error with next to no noise), the half-width about it the smallest that covers >= 95 % of
+   the derivation records at every level. (Rule ``joint``, stored before 2026-12-24: the
+   half-width and a factor on the fit's sigma chosen together for the narrowest median interval;
    ``quantiles``: the 2.5/97.5 % quantiles of the mismatch errors at the base level, and the
-   smallest factor that covers the other levels). Written to ``--data`` (the package's
+   smallest factor that covers the other levels.) Written to ``--data`` (the package's
    ``model_error.json``).
 3. **Held out**, its intervals remade with the new term (:func:`trackaccel.accuracy.rescore_model_fit`):
    (a) the same combinations on seeds ``--held-out`` (default 2: other noise draws; the model
@@ -78,8 +80,8 @@ def write_rows(rows, path: Path) -> None:
 
 def held_out_table(rows, levels) -> tuple[str, dict]:
     """Markdown table and dict: per level and group, n, MARE, bias, max, coverage, median width."""
-    lines = ["| level | records | n | MARE % | bias % | max % | coverage | median width hi/lo |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| level | records | n | MARE % | bias % | max % | rms z | coverage | median width hi/lo |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     out: dict = {}
     for lv in levels:
         for group, sets in (("in-model", ("in-model",)), ("mismatch", MISMATCH_SETS), ("all", CASE_SETS)):
@@ -89,12 +91,18 @@ def held_out_table(rows, levels) -> tuple[str, dict]:
             e = np.array([r["rel_error"] for r in rs])
             cov = [bool(r["covered"]) for r in rs if r["covered"] is not None]
             wid = [r["width_ratio"] for r in rs if r["covered"] is not None]
+            # the error in units of the fit's own sigma (log(1 + e) / sigma: the noise part alone)
+            zs = [float(np.log1p(r["rel_error"]) / r["fit_sigma_rel"]) for r in rs
+                  if r["fit_sigma_rel"] is not None and np.isfinite(r["fit_sigma_rel"]) and r["fit_sigma_rel"] > 0
+                  and r["rel_error"] > -1]
             s = {"n": len(rs), "mare": float(np.abs(e).mean()), "bias": float(e.mean()),
                  "max_abs": float(np.abs(e).max()), "coverage": float(np.mean(cov)) if cov else None,
-                 "median_width": float(np.median(wid)) if wid else None}
+                 "median_width": float(np.median(wid)) if wid else None,
+                 "rms_z": float(np.sqrt(np.mean(np.square(zs)))) if zs else None}
             out.setdefault(lv, {})[group] = s
             lines.append(f"| {lv} | {group} | {s['n']} | {100 * s['mare']:.1f} | {100 * s['bias']:+.1f} | "
-                         f"{100 * s['max_abs']:.1f} | {100 * (s['coverage'] or 0):.0f} % | "
+                         f"{100 * s['max_abs']:.1f} | {s['rms_z'] or float('nan'):.2f} | "
+                         f"{100 * (s['coverage'] or 0):.0f} % | "
                          f"{s['median_width'] or float('nan'):.2f} |")
     return "\n".join(lines) + "\n", out
 
@@ -105,7 +113,7 @@ def main() -> None:
     ap.add_argument("--held-out", default="2")
     ap.add_argument("--levels", default=",".join(LEVELS))
     ap.add_argument("--base-level", default="digital-24bit")
-    ap.add_argument("--rule", default="joint", choices=("joint", "quantiles"))
+    ap.add_argument("--rule", default="separate", choices=("separate", "joint", "quantiles"))
     ap.add_argument("--out", default="docs/accuracy/model-error")
     ap.add_argument("--data", default="src/trackaccel/data/model_error.json")
     ap.add_argument("--check-only", action="store_true", help="skip the derivation; check the term in --data")
@@ -124,7 +132,7 @@ def main() -> None:
         # rerun writes the same file
         st = doc["methods"]["model-fit"]
         write_rows(rescore_model_fit(res, ModelError(st["q025"], st["q975"], st["bias"], "derived",
-                                                     st["sigma_scale"])).rows, rows_path)
+                                                     st["sigma_scale"], st.get("space", "linear"))).rows, rows_path)
         doc["provenance"]["inputs"] = [{"file": rows_path.as_posix(), "sha256": file_sha256(rows_path)}]
         doc["provenance"]["made_by"] = "scripts/derive_model_error.py (trackaccel.accuracy.derive_model_error)"
         doc["provenance"]["command"] = ("scripts/derive_model_error.py --seeds " + args.seeds + " --levels "
@@ -134,7 +142,8 @@ def main() -> None:
         print(f"derived ({time.process_time() - t0:.0f} s CPU):", json.dumps(
             {k: v for k, v in doc["methods"]["model-fit"].items() if k != "per_set"}))
     st = json.loads(Path(args.data).read_text(encoding="utf-8"))["methods"]["model-fit"]
-    me = ModelError(st["q025"], st["q975"], st["bias"], f"{args.data} (held-out check)", st["sigma_scale"])
+    me = ModelError(st["q025"], st["q975"], st["bias"], f"{args.data} (held-out check)", st["sigma_scale"],
+                    st.get("space", "linear"))
     held_seeds = tuple(int(x) for x in args.held_out.split(","))
     a = rescore_model_fit(study(held_seeds, levels), me)
     b = rescore_model_fit(study((2,), levels, HELD_OUT_COMBOS), me)
@@ -144,8 +153,8 @@ def main() -> None:
     md_b, sum_b = held_out_table(b.rows, levels)
     md_all, sum_all = held_out_table(a.rows + b.rows, levels)
     head = (f"Held-out check of the model-error term (q025 {100 * me.q_lo:+.1f} %, q975 {100 * me.q_hi:+.1f} %, "
-            f"bias {100 * me.bias:+.1f} %, fit sigma x {me.sigma_scale:g}), made by "
-            f"`scripts/derive_model_error.py`.\n\n")
+            f"bias {100 * me.bias:+.1f} %, fit sigma x {me.sigma_scale:g}, combined in "
+            f"{'log(1 + e)' if me.space == 'log' else 'e'}), made by `scripts/derive_model_error.py`.\n\n")
     text = (head + f"**(a) the derivation's combinations, seed(s) {args.held_out}** (noise held out):\n\n" + md_a
             + "\n**(b) six other combinations, seed 2** (model error held out: "
             + ", ".join(f"site {si} {v} {sp:g} km/h" for si, v, sp in HELD_OUT_COMBOS) + "):\n\n" + md_b

@@ -98,8 +98,11 @@ SIGMA_SCALE_GRID: tuple[float, ...] = tuple(round(1.0 + 0.05 * i, 2) for i in ra
 #: Grid of the model error's half-width about its bias searched by the ``joint`` rule of
 #: :func:`derive_model_error`.
 FLOOR_GRID: tuple[float, ...] = tuple(round(0.01 * i, 2) for i in range(41))
+#: Grid of the model error's half-width in ``log(1 + e)`` about its bias searched by the
+#: ``separate`` rule of :func:`derive_model_error`.
+LOG_HALF_WIDTH_GRID: tuple[float, ...] = tuple(round(0.005 * i, 3) for i in range(161))
 #: Rules of :func:`derive_model_error`.
-MODEL_ERROR_RULES = ("quantiles", "joint")
+MODEL_ERROR_RULES = ("quantiles", "joint", "separate")
 
 
 def derive_model_error(study_files, *, method: str = "process-record", base_level: str = "none",
@@ -127,6 +130,18 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
     error is carried by the record's own sigma; the mismatch quantiles of the ``quantiles`` rule
     widen every record's interval by the worst mismatch case's error (kept as
     ``empirical_q025`` / ``empirical_q975``).
+
+    ``rule="separate"`` keeps the fit's own sigma as it is (``sigma_scale`` 1: the record's noise,
+    calibrated on in-model records) and makes the model error its own term, combined in
+    ``log(1 + e)`` (``space="log"`` of :class:`trackaccel.estimate.interval.ModelError`): the bias
+    is the mismatch records' mean error at ``base_level``; the half-widths about ``log(1 + bias)``
+    are equal-tailed: each side's ``m_lo``, ``m_hi`` the smallest on :data:`LOG_HALF_WIDTH_GRID`
+    beyond which at most ``(1 - target) / 2`` of every level's records lie (so every level is
+    covered at >= ``target``); ``q025 = exp(log(1 + bias) - m_lo) - 1``,
+    ``q975 = exp(log(1 + bias) + m_hi) - 1``.
+    ``in_model_sigma_scale`` (reported, not used) is the factor the in-model records alone would
+    need on their sigma for ``target`` at every noisy level without any model error: near 1 when
+    the sigma is calibrated.
 
     ``seeds`` selects the records the term is derived from (the others stay held out).
 
@@ -165,9 +180,10 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
     q: tuple[float, float] = (float(q_emp[0]), float(q_emp[1]))
     bias = float(e.mean())
     levels = list(dict.fromkeys(df["noise"].to_list()))
+    space = "log" if rule == "separate" else "linear"
 
     def coverage(k: float) -> tuple[dict[str, float], dict[str, float]]:
-        me = ModelError(float(q[0]), float(q[1]), bias, "derivation", k)
+        me = ModelError(float(q[0]), float(q[1]), bias, "derivation", k, space)
         cov, wid = {}, {}
         for lv in levels:
             sub = df.filter(pl.col("noise") == lv)
@@ -182,8 +198,14 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
             cov[lv], wid[lv] = float(np.mean(hits)), float(np.median(ws))
         return cov, wid
 
+    extra: dict[str, Any] = {}
     if rule == "joint":
         q, k_best = _joint_floor_and_scale(df, bias, target)
+    elif rule == "separate":
+        q, k_best = _separate_half_width(df, bias, target), 1.0
+        extra = {"space": "log", "log_half_width_lo": math.log1p(bias) - math.log1p(q[0]),
+                 "log_half_width_hi": math.log1p(q[1]) - math.log1p(bias),
+                 "in_model_sigma_scale": _in_model_scale(df, target)}
     else:
         # coverage grows with k: bisect the grid for the first k that reaches the target everywhere
         # (no noisy level in the study: k stays 1)
@@ -206,7 +228,7 @@ def derive_model_error(study_files, *, method: str = "process-record", base_leve
                   "case_sets": sorted(set(base["case_set"].to_list()), key=list(MISMATCH_SETS).index),
                   "base_level": base_level, "per_set": per_set, "target_coverage": target,
                   "coverage": cov, "median_width_ratio": wid,
-                  "n_per_level": {lv: int(df.filter(pl.col("noise") == lv).height) for lv in levels}}}
+                  "n_per_level": {lv: int(df.filter(pl.col("noise") == lv).height) for lv in levels}, **extra}}
     combos = sorted({(int(a), str(b), float(c)) for a, b, c in
                      zip(df["site"], df["vehicle"], df["speed_kmh"], strict=True)})
     return {"format": "trackaccel-model-error", "methods": out,
@@ -260,6 +282,63 @@ def _joint_floor_and_scale(df, bias: float, target: float) -> tuple[tuple[float,
                              f"{SIGMA_SCALE_GRID[-1]} covers {target:.0%} of every level")
     _, m, k = best
     return (bias - m, bias + m), k
+
+
+def _separate_half_width(df, bias: float, target: float) -> tuple[float, float]:
+    """The ``separate`` rule of :func:`derive_model_error`: (q025, q975) of the equal-tailed
+    interval in ``log(1 + e)`` about ``log(1 + bias)``: each side's half-width the smallest on
+    :data:`LOG_HALF_WIDTH_GRID` beyond which at most ``(1 - target) / 2`` of every level's
+    records lie, with the fit's sigma as it is (the mismatch errors are skewed: a void or a
+    hanging sleeper reads high, a vehicle without a preset either way)."""
+    from trackaccel.estimate.interval import Z95
+
+    est, true, sg, groups = _arrays(df)
+    beta = math.log1p(bias)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ell = np.log(est / true)  # log(1 + e); a peak <= 0 is never covered
+    ell = np.where(np.isfinite(ell), ell, np.inf)
+    noise = Z95 * sg
+    tail = (1 - target) / 2
+    out = []
+    for sign in (-1.0, 1.0):
+        for m in LOG_HALF_WIDTH_GRID:
+            beyond = sign * (ell - beta) > np.hypot(m, noise)
+            if max(float(beyond[g].mean()) for g in groups) <= tail + 1e-12:
+                out.append(m)
+                break
+        else:
+            raise ParameterError(f"no model-error half-width <= {LOG_HALF_WIDTH_GRID[-1]} in log(1 + e) leaves "
+                                 f"at most {tail:.1%} of every level {'below' if sign < 0 else 'above'} the interval")
+    return math.expm1(beta - out[0]), math.expm1(beta + out[1])
+
+
+def _in_model_scale(df, target: float) -> float | None:
+    """The smallest factor on the fit's sigma (:data:`SIGMA_SCALE_GRID`, and below 1 in steps of
+    0.05) with which ``+/- 1.96 k sigma`` about 0 in ``log(1 + e)`` covers ``target`` of the
+    in-model records at every noisy level (None: no such records or no factor)."""
+    import polars as pl
+
+    from trackaccel.estimate.interval import Z95
+
+    sub = df.filter((pl.col("case_set") == "in-model") & (pl.col("noise") != "none"))
+    if sub.height == 0:
+        return None
+    est, true, sg, groups = _arrays(sub)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ell = np.abs(np.log(est / true))
+    for k in (*(round(0.05 * i, 2) for i in range(1, 20)), *SIGMA_SCALE_GRID):
+        if min(float((ell[g] <= Z95 * k * sg[g]).mean()) for g in groups) >= target:
+            return float(k)
+    return None
+
+
+def _arrays(df):
+    """est, true, sigma (0 where missing) and each level's mask of a derivation table."""
+    est = df["est_peak_mm"].to_numpy().astype(float)
+    true = df["true_peak_mm"].to_numpy().astype(float)
+    sg = np.nan_to_num(df["fit_sigma_rel"].fill_null(float("nan")).to_numpy().astype(float), nan=0.0)
+    lv = df["noise"].to_numpy()
+    return est, true, sg, [lv == x for x in dict.fromkeys(lv.tolist())]
 
 
 def _load_quantiles() -> dict[str, dict[str, Any]]:

@@ -24,8 +24,16 @@ For the model fit ``e`` has two independent parts:
   :func:`model_error_from_stats` of another study); :data:`STAND_IN_MODEL_ERROR` is the
   former stand-in (the in-model study's quantiles of ``error_quantiles.json``).
 
-The two are combined about the model error's bias ``b``: each side's half-width in quadrature,
-``q = b -/+ sqrt((b - q_side)^2 + (1.96 k sigma)^2)`` with ``k`` the model error's ``sigma_scale``.
+The two are combined about the model error's bias ``b``: each side's half-width in quadrature.
+With ``space="linear"`` (the former rules), ``q = b -/+ sqrt((b - q_side)^2 + (1.96 k sigma)^2)``
+with ``k`` the model error's ``sigma_scale``; a large ``sigma`` then drives ``q_lo`` towards -1
+and the upper end towards ``100 p``. With ``space="log"`` (the ``separate`` rule, stored since
+2026-12-24) the combination is made in ``log(1 + e)``: ``beta = log(1 + b)``, the model error's
+half-widths ``m_side = |log(1 + q_side) - beta|``, ``h_side = sqrt(m_side^2 + (1.96 k sigma)^2)``
+and ``q_lo = exp(beta - h_lo) - 1``, ``q_hi = exp(beta + h_hi) - 1``: the interval is
+``[p exp(-beta - h_hi), p exp(-beta + h_lo)]``, finite for any ``sigma``, its width
+``exp(h_lo + h_hi)``. There the fit's sigma is the record's noise alone (calibrated on in-model
+records: ``k = 1``) and the model error is its own term, not a factor on the noise.
 """
 
 from __future__ import annotations
@@ -39,6 +47,8 @@ from typing import Any
 from trackaccel.errors import ParameterError
 
 Z95 = 1.959964
+#: How the fit's sigma and the model error combine (module docstring).
+ERROR_SPACES = ("linear", "log")
 
 
 @dataclass(frozen=True)
@@ -56,8 +66,11 @@ class ModelError:
     bias: float
     source: str
     sigma_scale: float = 1.0
+    space: str = "linear"
 
     def __post_init__(self) -> None:
+        if self.space not in ERROR_SPACES:
+            raise ParameterError(f"model error: space must be one of {', '.join(ERROR_SPACES)}, got {self.space!r}")
         if not -1 < self.q_lo <= self.q_hi:
             raise ParameterError(f"model error: need -1 < q_lo <= q_hi, got {self.q_lo}, {self.q_hi}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale > 0):
@@ -116,7 +129,7 @@ def stored_model_error(name: str = "model-fit") -> ModelError | None:
     return ModelError(float(st["q025"]), float(st["q975"]), float(st["bias"]),
                       f"mismatch-case study of {name} ({st['n']} records: {', '.join(st['case_sets'])}; "
                       f"seeds {', '.join(str(x) for x in prov.get('seeds', []))}; {prov.get('date', '?')}; "
-                      f"{MODEL_ERROR_FILE})", float(st.get("sigma_scale", 1.0)))
+                      f"{MODEL_ERROR_FILE})", float(st.get("sigma_scale", 1.0)), str(st.get("space", "linear")))
 
 
 #: The model error of the model fit (module docstring): the mismatch study, else the stand-in.
@@ -133,6 +146,7 @@ class RelativeInterval:
     how: str
     fit_sigma_rel: float | None = None
     model_error: ModelError | None = None
+    parts: dict[str, float] | None = None
 
     def apply(self, peak_mm: float) -> tuple[float, float]:
         """``[p / (1 + q_hi), p / (1 + q_lo)]`` [mm]."""
@@ -146,6 +160,8 @@ class RelativeInterval:
         d = {"q_lo": self.q_lo, "q_hi": self.q_hi, "how": self.how, "fit_sigma_rel": self.fit_sigma_rel,
              "width_ratio": self.width_ratio()}
         d["model_error"] = None if self.model_error is None else asdict(self.model_error)
+        if self.parts is not None:
+            d["parts"] = dict(self.parts)
         return d
 
 
@@ -168,13 +184,23 @@ def model_fit_interval(fit_sigma_rel: float | None, model_error: ModelError | No
         return RelativeInterval(max(q_lo, -0.99), q_hi, "fit uncertainty only (no model error known)", s, None)
     b = model_error.bias
     k = model_error.sigma_scale
+    scale = "" if k == 1.0 else f" x {k:g}"
+    if model_error.space == "log":
+        beta = math.log1p(b)
+        noise = Z95 * k * s
+        m_lo, m_hi = beta - math.log1p(model_error.q_lo), math.log1p(model_error.q_hi) - beta
+        h_lo, h_hi = math.hypot(m_lo, noise), math.hypot(m_hi, noise)
+        how = (f"fit uncertainty (record noise, sigma {100 * s:.1f} %{scale}) and the model error ({model_error.source}) "
+               f"combined in log(1 + e): the true peak in [p exp(-{beta + h_hi:.3f}), p exp({h_lo - beta:.3f})]")
+        parts = {"log_bias": beta, "noise_half_width": noise, "model_error_half_width_lo": m_lo,
+                 "model_error_half_width_hi": m_hi, "half_width_lo": h_lo, "half_width_hi": h_hi}
+        return RelativeInterval(math.expm1(beta - h_lo), math.expm1(beta + h_hi), how, s, model_error, parts)
     q_lo = b - math.hypot(b - model_error.q_lo, Z95 * k * s)
     q_hi = b + math.hypot(model_error.q_hi - b, Z95 * k * s)
-    scale = "" if k == 1.0 else f" x {k:g}"
     how = (f"fit uncertainty (record noise, sigma {100 * s:.1f} %{scale}) combined with the model error "
            f"({model_error.source})")
     return RelativeInterval(max(q_lo, -0.99), q_hi, how, s, model_error)
 
 
-__all__ = ["MODEL_ERROR_FILE", "STAND_IN_MODEL_ERROR", "STUDY_MODEL_ERROR", "ModelError", "RelativeInterval",
+__all__ = ["ERROR_SPACES", "MODEL_ERROR_FILE", "STAND_IN_MODEL_ERROR", "STUDY_MODEL_ERROR", "ModelError", "RelativeInterval",
            "model_error_from_stats", "model_fit_interval", "stored_model_error", "study_interval"]

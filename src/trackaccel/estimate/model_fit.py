@@ -574,43 +574,113 @@ def model_fit_displacement(
     # ---- the peak's uncertainty from the record's noise (module docstring)
     i_pk = int(np.argmin(disp_sec))
     p_down = -float(disp_sec[i_pk])
-    var = res**2 * md / n_eff
+    var = res**2 * md / n_eff  # white-in-band noise variance per decimated sample (the priors' scale)
     kinds = [c[1] for c in comps]
     G = A.T @ A + np.diag(weights(kinds)) if lam[0] else A.T @ A
     g = -D[i_pk]
-    try:
-        var_p = float(var * g @ np.linalg.solve(G, g))
-    except np.linalg.LinAlgError:
-        var_p = float("nan")
+    r_band = y - A @ s
 
-    def curvature_term(xs, res_arr, peak_at) -> float:
-        """(dp/dx sigma_x)^2 from the misfit J = md res^2 / var around its minimum on a grid."""
+    def profile_at(xs, res_arr, make):
+        """(x_lo, x_hi, peak and prediction at each) around the misfit's minimum on a grid, or None."""
         if xs is None or res_arr is None or len(xs) < 3:
+            return None
+        i = min(max(int(np.argmin(res_arr)), 1), len(xs) - 2)
+        out = [i]
+        for x in (float(xs[i - 1]), float(xs[i + 1])):
+            c = components(make(x))
+            _, s_, ks_, A_ = fit(c, ks, kb_fit, False)
+            out.append((x, -float(np.min(disp_of(c, ks_, s_) @ s_)), A_ @ s_))
+        return out
+
+    prof_kb = profile_at(kb_curve, res_curve, lambda x: templates_at(math.exp(x), sigma))
+    prof_sig = profile_at(sig_grid, res_sig, lambda x: templates_at(kb_fit, x))
+    # directions the fit has taken out of the residual: the scales' columns, each bogie's time
+    # and the profiles' directions in log kb and speed (the residual's spectrum is depleted along
+    # them: the leverage below)
+    dirs = [A]
+    for b in range(len(specs)):
+        kp, km = list(ks), list(ks)
+        kp[b] += dec
+        km[b] -= dec
+        dirs.append(((design(comps, kp) - design(comps, km)) @ s)[:, None])
+    prof_dirs = {}
+    for name, pr in (("kb", prof_kb), ("speed", prof_sig)):
+        if pr is not None:
+            (x0, _, m0), (x1, _, m1) = pr[1], pr[2]
+            prof_dirs[name] = (m1 - m0) / (x1 - x0)
+            dirs.append(prof_dirs[name][:, None])
+    B = np.hstack(dirs)
+    # the noise where the peak's information comes from: the residual weighted by the envelope
+    # of the peak's influence on the record (dp/dy at the fitted stiffness and speed) averaged
+    # over NOISE_WINDOW_S; a record's edges (the band-pass's and the chain's start-up
+    # transients) and stretches far from the bogies do not enter (they held 90 % of the band
+    # residual of in-model records: 86 % of one quiet-tape record's was in its first 0.1 s; with them the
+    # white-noise sigma was 2-3x the actual error)
+    try:
+        Gg = np.linalg.solve(G, g)
+    except np.linalg.LinAlgError:
+        Gg = np.full(G.shape[0], np.nan)
+    u_lin = A @ Gg
+    S_noise: np.ndarray | None = None
+    if np.all(np.isfinite(u_lin)) and np.any(u_lin):
+        k_w = max(1, int(round(NOISE_WINDOW_S * fs / dec)))
+        wt = np.convolve(np.abs(sps.hilbert(u_lin)), np.ones(k_w) / k_w, mode="same")
+        S_noise = _noise_spectrum(r_band, B, fs / dec, NOISE_SMOOTH_HZ, weights=wt / wt.max())
+
+    def var_along(u: np.ndarray, S: np.ndarray) -> float:
+        """Var(u . noise) for a noise of spectrum ``S`` (the sandwich u^T C u)."""
+        nf = 2 * S.size - 2
+        return float(np.sum(np.abs(np.fft.rfft(u, nf)) ** 2 * _rfft_weights(S.size) * S) / nf)
+
+    def curvature_term(xs, res_arr, pr, v, prior_c: float, S) -> float:
+        """(dp/dx sigma_x)^2 from the misfit's curvature around its minimum on a grid, the
+        in-band white noise of ``var`` replaced by the noise along the profile's direction ``v``
+        (``S`` None: kept). ``prior_c``: the prior's part of the curvature of J = md res^2 / var
+        (J ~ c0 (x - x0)^2: -2 log L, sigma_x^2 = 1 / c0)."""
+        if pr is None:
             return 0.0
-        i = int(np.argmin(res_arr))
-        i = min(max(i, 1), len(xs) - 2)
+        i = pr[0]
         J = md * np.asarray(res_arr[i - 1:i + 2]) ** 2 / var
         c = np.polyfit(np.asarray(xs[i - 1:i + 2]), J, 2)
         if c[0] <= 0:
             return 0.0
-        sx = math.sqrt(1.0 / c[0])  # J ~ c0 (x - x0)^2: -2 log L, so sigma_x^2 = 1 / c0
-        p_lo, p_hi = peak_at(float(xs[i - 1])), peak_at(float(xs[i + 1]))
-        dpdx = (p_hi - p_lo) / (float(xs[i + 1]) - float(xs[i - 1]))
-        return (dpdx * sx) ** 2
+        (x0, p0, _), (x1, p1, _) = pr[1], pr[2]
+        dpdx = (p1 - p0) / (x1 - x0)
+        c_new = float(c[0])
+        vv = float(v @ v)
+        if S is not None and vv > 0:
+            rho = var_along(v, S) / (vv * var)  # noise along v / white in-band noise
+            c_new = max(float(c[0]) - prior_c, 0.0) / rho + prior_c if rho > 0 else c_new
+        return dpdx**2 / c_new if c_new > 0 else 0.0
 
-    def peak_at_kb(x: float) -> float:
-        c = components(templates_at(math.exp(x), sigma))
-        _, s_, ks_, _ = fit(c, ks, math.exp(x), False)
-        return -float(np.min(disp_of(c, ks_, s_) @ s_))
+    # the stiffness prior's curvature in J: lam[1] (x / ln f)^2 / var
+    kb_prior_c = lam[1] / (var * math.log(kb_prior[1]) ** 2) if lam[1] and kb_prior[1] > 1 else 0.0
 
-    def peak_at_sigma(g_: float) -> float:
-        c = components(templates_at(kb_fit, g_))
-        _, s_, ks_, _ = fit(c, ks, kb_fit, False)
-        return -float(np.min(disp_of(c, ks_, s_) @ s_))
+    def peak_var(S) -> tuple[float, float, float]:
+        """(linear, stiffness, speed) parts of the peak's variance for a noise of spectrum ``S``
+        (None: white in the band at ``var``)."""
+        v_lin = float(var * g @ Gg) if S is None else var_along(u_lin, S)
+        return (v_lin, curvature_term(kb_curve, res_curve, prof_kb, prof_dirs.get("kb", np.zeros(1)), kb_prior_c, S),
+                curvature_term(sig_grid, res_sig, prof_sig, prof_dirs.get("speed", np.zeros(1)), 0.0, S))
 
-    var_p += curvature_term(kb_curve, res_curve, peak_at_kb)
-    var_p += curvature_term(sig_grid, res_sig, peak_at_sigma)
-    sig_rel = math.sqrt(var_p) / p_down if p_down > 0 and math.isfinite(var_p) else None
+    def rel(v_: float) -> float | None:
+        return math.sqrt(v_) / p_down if p_down > 0 and math.isfinite(v_) and v_ >= 0 else None
+
+    white = peak_var(None)
+    parts = white if S_noise is None else peak_var(S_noise)
+    sig_rel = rel(sum(parts))
+    sigma_parts: dict[str, Any] = {"linear": rel(parts[0]), "kb": rel(parts[1]), "speed": rel(parts[2]),
+                                   "white_in_band": rel(sum(white)),
+                                   "spectrum": "white" if S_noise is None else "local", "failed": None}
+    # a fit no noise excursion explains: a bogie with no or a negative load, or a bogie centred
+    # outside the record (found on an edge transient: +214 % on an fm-tape record). Its sigma
+    # says the peak is not determined (FAILED_FIT_SIGMA), not what the noise would give.
+    if any(float(s[j]) <= 0 for j, c in enumerate(comps) if c[1] == "static"):
+        sigma_parts["failed"] = "a bogie's fitted load is <= 0"
+    elif any(not 0 <= k <= m for k in ks):
+        sigma_parts["failed"] = "a bogie's fitted centre is outside the record"
+    if sigma_parts["failed"] is not None:
+        sig_rel = max(sig_rel or 0.0, FAILED_FIT_SIGMA)
 
     static = [float(s[j]) for j, c in enumerate(comps) if c[1] == "static"]
     info: dict[str, Any] = {
@@ -620,10 +690,67 @@ def model_fit_displacement(
         "speed_kmh": float(speed_kmh) * sigma, "speed_scale": sigma, "n_bogies": len(specs),
         "kb_prior_n_per_m": float(kb_prior[0]), "stiffness_scale": kb_fit / float(kb_prior[0]),
         "peak_sigma_rel": sig_rel, "located": located, "template_dt_s": template_dt,
+        "peak_sigma_parts": sigma_parts,
     }
     if keep_stages:
         info["stages"] = {"band_acceleration": y, "band_fit": A @ s}
     return disp, info
+
+
+#: Width [Hz] of the boxcar over which the residual's periodogram is averaged into the noise
+#: spectrum of the peak's uncertainty (:func:`_noise_spectrum`): wide enough to average several
+#: independent periodogram bins of a 1.25 s record (0.8 Hz apart), narrow against the band
+#: (2-30 Hz) so that a noise that is not white in it (hum leaking past 30 Hz, a rising tape
+#: noise) is seen where the templates are.
+NOISE_SMOOTH_HZ = 4.0
+#: Window [s] over which the envelope of the peak's influence on the record is averaged into
+#: the weights of the noise estimate: several cycles of the band's middle (10 Hz) and short
+#: against a 1.25 s record, so that its edges do not enter (0.1 s and 0.4 s gave the same
+#: sigma within 10 % on in-model records).
+NOISE_WINDOW_S = 0.2
+#: ``peak_sigma_rel`` of a fit that has failed (a bogie's load <= 0 or its centre outside the
+#: record): 100 %, so that the 95 % interval spans a factor of about 50 and says so.
+FAILED_FIT_SIGMA = 1.0
+
+
+def _rfft_weights(nfreq: int) -> np.ndarray:
+    """Weights of an even-length rfft's bins that sum them over the whole circle (DC and Nyquist once)."""
+    w = np.full(nfreq, 2.0)
+    w[0] = w[-1] = 1.0
+    return w
+
+
+def _noise_spectrum(r: np.ndarray, dirs: np.ndarray, fs: float, smooth_hz: float,
+                    weights: np.ndarray | None = None) -> np.ndarray:
+    """The noise's power spectrum [per sample, rfft bins of ``2 len(r)`` rounded up to a power of
+    two] from a least-squares residual ``r``, its depletion along the fitted directions undone.
+
+    A residual is the noise with its projection on the fitted directions (``dirs``' columns)
+    taken out: at rfft bin ``k``, ``E |R_k|^2 = S_k (n - h_k)`` for a noise spectrum ``S`` smooth
+    on the scale of the fitted directions' spectra, with ``h_k = sum_j |Q_jk|^2`` the leverage of
+    bin ``k`` (``Q`` an orthonormal basis of ``dirs``, ``sum_k`` of ``h`` over the circle ``=
+    nfft p``). ``S`` is the ratio of ``|R|^2`` and ``n - h``, each averaged over ``smooth_hz``.
+    Without the correction the spectrum is low exactly where the templates are: the residual is
+    orthogonal to them.
+    """
+    n = r.size
+    nfft = 1 << max(1, int(math.ceil(math.log2(max(2 * n, 2)))))
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    P = np.abs(np.fft.rfft(r * w, nfft)) ** 2
+    d = np.asarray(dirs, dtype=float)
+    nrm = np.linalg.norm(d, axis=0)
+    d = d[:, nrm > 0] / nrm[nrm > 0]
+    h = np.zeros(P.size)
+    if d.shape[1]:
+        U, sv, _ = np.linalg.svd(d, full_matrices=False)
+        Q = U[:, sv > 1e-8 * sv[0]]
+        h = np.sum(np.abs(np.fft.rfft(Q * w[:, None], nfft, axis=0)) ** 2, axis=1)
+    width = max(1, int(round(smooth_hz / (fs / nfft))))
+    ker = np.ones(width)
+    num = np.convolve(P, ker, mode="same")
+    n_in = float(np.sum(w**2))
+    den = np.convolve(np.maximum(n_in - h, 0.0), ker, mode="same")
+    return num / np.maximum(den, 1e-3 * n_in * width)
 
 
 __all__ = ["as_specs", "model_fit_displacement"]
