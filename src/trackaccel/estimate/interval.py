@@ -7,20 +7,21 @@ A reported peak ``p`` relates to the truth ``T`` as ``p = T (1 + e)``. For 95 % 
 For the model fit ``e`` has two independent parts:
 
 * the fit's own uncertainty, from the record's noise: ``peak_sigma_rel`` of
-  :func:`trackaccel.estimate.model_fit.model_fit_displacement` (least-squares covariance of the
-  scales and the misfit's curvature in stiffness and speed), a normal term ``+/- 1.96 sigma``;
+  :func:`trackaccel.estimate.model_fit.model_fit_displacement` (the scales' least-squares
+  sandwich and the misfit's curvature in stiffness and speed, with the noise spectrum measured
+  from the residual near the bogies), a normal term ``+/- 1.96 sigma`` in ``log(1 + e)``;
 * the model error: how far the model's response is from the real track's. It is measured on
   mismatch cases (truth the fit's model does not contain: a void or hanging sleeper, softer
   pads, a speed off its label, a vehicle without a preset, a finer rail mesh;
   :mod:`trackaccel.synth.cases`) by :func:`trackaccel.accuracy.derive_model_error` and stored
   with its provenance (seeds, cases, levels, date, the command that made it:
   ``scripts/derive_model_error.py``) in ``src/trackaccel/data/model_error.json``:
-  :data:`STUDY_MODEL_ERROR`. It also carries ``sigma_scale``, the factor on the fit's own sigma
-  the study needed for 95 % coverage (the least-squares sigma does not see every noise path).
-  With the stored ``joint`` rule ``q_lo``/``q_hi`` are ``bias -/+ m``, ``m`` and ``sigma_scale``
-  chosen together as the narrowest pair that covers every level of the study (the fit's sigma
-  grows with its misfit, so part of the model error is the record's own); with the
-  ``quantiles`` rule they are the mismatch errors' 2.5/97.5 % quantiles. Swap it by passing another :class:`ModelError` (e.g.
+  :data:`STUDY_MODEL_ERROR`. With the stored ``separate`` rule ``q_lo``/``q_hi`` are the ends
+  of an equal-tailed interval in ``log(1 + e)`` about ``log(1 + bias)`` that covers 95 % of every
+  level of the study with the fit's sigma as it is (``sigma_scale`` 1, ``space="log"``). The
+  former ``joint`` rule chose a half-width ``m`` (``bias -/+ m``) and a factor ``sigma_scale``
+  on the fit's sigma together (the narrowest covering pair: 11 % and 3.25); the ``quantiles``
+  rule takes the mismatch errors' 2.5/97.5 % quantiles. Swap it by passing another :class:`ModelError` (e.g.
   :func:`model_error_from_stats` of another study); :data:`STAND_IN_MODEL_ERROR` is the
   former stand-in (the in-model study's quantiles of ``error_quantiles.json``).
 
@@ -33,7 +34,8 @@ half-widths ``m_side = |log(1 + q_side) - beta|``, ``h_side = sqrt(m_side^2 + (1
 and ``q_lo = exp(beta - h_lo) - 1``, ``q_hi = exp(beta + h_hi) - 1``: the interval is
 ``[p exp(-beta - h_hi), p exp(-beta + h_lo)]``, finite for any ``sigma``, its width
 ``exp(h_lo + h_hi)``. There the fit's sigma is the record's noise alone (calibrated on in-model
-records: ``k = 1``) and the model error is its own term, not a factor on the noise.
+records: ``k = 1``) and the model error is its own term, not a factor on the noise. The
+interval's ``parts`` hold the half-widths.
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ class ModelError:
         2.5/97.5 % quantiles, or ``bias -/+ m`` of the joint rule)
     bias : mean of ``e``
     source : one line: where the numbers come from
+    sigma_scale : factor on the fit's own sigma (1: the sigma is the noise's, calibrated)
+    space : ``"linear"`` (combined in ``e``) or ``"log"`` (in ``log(1 + e)``; module docstring)
     """
 
     q_lo: float

@@ -580,29 +580,33 @@ def model_fit_displacement(
     g = -D[i_pk]
     r_band = y - A @ s
 
-    def profile_at(xs, res_arr, make):
-        """(x_lo, x_hi, peak and prediction at each) around the misfit's minimum on a grid, or None."""
+    def profile_at(xs, res_arr, make) -> list[Any] | None:
+        """[i, (x, peak, prediction) at the grid's points either side of the misfit's minimum
+        ``i``], the scales refitted there (the profile), or None. ``make(x)``: (templates, kb)."""
         if xs is None or res_arr is None or len(xs) < 3:
             return None
         i = min(max(int(np.argmin(res_arr)), 1), len(xs) - 2)
-        out = [i]
+        out: list[Any] = [i]
         for x in (float(xs[i - 1]), float(xs[i + 1])):
-            c = components(make(x))
-            _, s_, ks_, A_ = fit(c, ks, kb_fit, False)
+            tm, kb_x = make(x)
+            c = components(tm)
+            _, s_, ks_, A_ = fit(c, ks, kb_x, False)
             out.append((x, -float(np.min(disp_of(c, ks_, s_) @ s_)), A_ @ s_))
         return out
 
-    prof_kb = profile_at(kb_curve, res_curve, lambda x: templates_at(math.exp(x), sigma))
-    prof_sig = profile_at(sig_grid, res_sig, lambda x: templates_at(kb_fit, x))
+    prof_kb = profile_at(kb_curve, res_curve, lambda x: (templates_at(math.exp(x), sigma), math.exp(x)))
+    prof_sig = profile_at(sig_grid, res_sig, lambda x: (templates_at(kb_fit, x), kb_fit))
     # directions the fit has taken out of the residual: the scales' columns, each bogie's time
     # and the profiles' directions in log kb and speed (the residual's spectrum is depleted along
     # them: the leverage below)
     dirs = [A]
     for b in range(len(specs)):
+        mine = [j for j, c in enumerate(comps) if c[0] == b]
         kp, km = list(ks), list(ks)
         kp[b] += dec
         km[b] -= dec
-        dirs.append(((design(comps, kp) - design(comps, km)) @ s)[:, None])
+        sub = [comps[j] for j in mine]
+        dirs.append(((design(sub, kp) - design(sub, km)) @ s[mine])[:, None])
     prof_dirs = {}
     for name, pr in (("kb", prof_kb), ("speed", prof_sig)):
         if pr is not None:
