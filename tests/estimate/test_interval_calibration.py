@@ -152,3 +152,27 @@ def test_noisy_record_interval_is_finite_and_narrower_than_before():
     # a factor under 2.5 (was 86): the noise sigma calibrated (was 16 %) and combined in log space
     assert hi / lo < 2.5, (lo, hi, r.fit["peak_sigma_rel"])
     assert lo <= sp.true_peak_mm <= hi
+
+
+def test_a_failed_fit_says_the_peak_is_not_determined():
+    """fm-tape, site 1, aqmh4228, 100 km/h, seed 1 (a derivation record): the bogie search put
+    the first bogie on the record's start-up transient (-0.05 s, load scale -0.47): +214 %. A fit
+    with a load <= 0 or a bogie outside the record reports sigma 100 % (FAILED_FIT_SIGMA), so its
+    interval spans a factor of about 50 and covers the truth. If the search stops failing on
+    this record, the peak must be within 50 % instead."""
+    from trackaccel.estimate import process_record
+    from trackaccel.estimate.model_fit import FAILED_FIT_SIGMA
+    from trackaccel.record import Record
+    from trackaccel.synth.cases import FS, make_pass_case
+
+    case = make_pass_case(1, "aqmh4228", 100.0, 1, noise="fm-tape", case_set="in-model")
+    res = process_record(Record(samples=case.acc, fs=FS, units="m/s^2"), context=acc_mod.matrix.case_context(case))
+    e = res.peak_down_mm / case.true_peak_mm - 1
+    loads, times = res.fit["load_scales"], res.fit["t_fit_s"]
+    failed = min(loads) <= 0 or min(times) < 0 or max(times) > case.acc.size / FS
+    if not failed:
+        assert abs(e) < 0.5, (e, loads, times)  # a fit that did not fail is not 3x off
+        return
+    assert res.fit["peak_sigma_rel"] == FAILED_FIT_SIGMA
+    lo, hi = res.peak_interval_mm
+    assert lo <= case.true_peak_mm <= hi and hi / lo > 20
