@@ -38,6 +38,7 @@ from trackaccel.model.kernels import (
     _seat_step,
     _split_offdiag,
     _store_state,
+    lean_cache_load,
 )
 from trackaccel.model.problem import Problem, _wheel_x, quasi_static_velocity, static_equilibrium
 from trackaccel.model.solver import Trajectory, _step_buffers
@@ -103,6 +104,7 @@ def explicit_step(prob: Problem, wmax: float | None = None) -> float:
     return min(STEP_FRACTION / w, STEP_TRAVEL / prob.speed)
 
 
+@lean_cache_load
 @njit(cache=True, fastmath=True)
 def _zhai_kernel(nsteps, dt, u, v, a, minv, Kd, ki, kj, kx, Cd, ci, cj, cx, F0, rail_w, rail_t, nst,
                  spacing, wheel_dofs, wheel_rail, wheel_off, x0, V, dxs, dzs, doff, Ch, U, Vs, Fc, Al,

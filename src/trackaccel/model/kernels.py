@@ -9,13 +9,66 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 
+import numba
 import numpy as np
 from numba import njit
 
 from trackaccel.errors import ModelError
 
 log = logging.getLogger("trackaccel")
+
+#: numba versions (major, minor) whose cache-loading internals :func:`lean_cache_load` was
+#: written against and checked on (bit-identical results; tests/model/test_lean_cache_load.py).
+#: Any other version loads its cache the ordinary way.
+LEAN_LOAD_NUMBA = ((0, 68),)
+#: Set this environment variable (to anything) to load the compiled kernels the ordinary way.
+FULL_LOAD_ENV = "TRACKACCEL_NUMBA_FULL_LOAD"
+
+
+def _numba_minor() -> tuple[int, int]:
+    try:
+        major, minor = numba.__version__.split(".")[:2]
+        return int(major), int(minor)
+    except ValueError:  # an unusual version string: no lean load
+        return (-1, -1)
+
+
+def lean_cache_load(dispatcher):
+    """``dispatcher`` (an ``@njit(cache=True)`` function), its on-disk cache loaded without numba's
+    full registry refresh. Returns the dispatcher (for use as a decorator below ``@njit``).
+
+    On the first call of a cached function in a process numba refreshes its whole target
+    context before reading the cache: it imports every lowering module of numba (``numba.np.*``,
+    ``numba.cpython.*``, typed containers, ...) and installs their registries, whatever the
+    function uses: 0.1-0.35 s of CPU (quiet to busy machine) of a ``trackaccel simulate`` process
+    and of every batch pool worker, for a cache load that itself takes ~0.03 s. Reading a cached
+    function needs only the runtime (NRT: the kernels allocate arrays) and the code generator,
+    so this loader initialises the runtime and reads the cache. A cache miss (first run, changed
+    code) returns None as numba's own loader does, and numba then compiles through its normal
+    path, which refreshes everything itself. The loaded machine code is the cached one: results
+    are bit-identical. Used only for the numba versions in :data:`LEAN_LOAD_NUMBA` (the
+    internals are private) and unless :data:`FULL_LOAD_ENV` is set.
+    """
+    if os.environ.get(FULL_LOAD_ENV) or _numba_minor() not in LEAN_LOAD_NUMBA:
+        return dispatcher
+    cache = getattr(dispatcher, "_cache", None)
+    if cache is None or not hasattr(cache, "_load_overload") or not hasattr(cache, "_guard_against_spurious_io_errors"):
+        return dispatcher
+    try:
+        from numba.core.runtime import rtsys
+    except ImportError:  # pragma: no cover - present in every numba with NRT
+        return dispatcher
+
+    def load_overload(sig, target_context):
+        rtsys.initialize(target_context)
+        with cache._guard_against_spurious_io_errors():
+            return cache._load_overload(sig, target_context)
+        return None  # the guard swallowed an I/O error: compile, as numba's own loader does
+
+    cache.load_overload = load_overload
+    return dispatcher
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,6 +333,7 @@ def _store_state(step, store_every, kst, u, v, U, Vs, Dc, Wc, D, W):
     return kst
 
 
+@lean_cache_load
 @njit(cache=True, fastmath=True)
 def _newmark_kernel(nsteps, dt, u, v, a, mdiag, Lf, Lb, inv_d, Cd, ci, cj, cx, F0, Kinv_cols, Kcc, cmap,
                     rail_w, rail_t, nst, spacing, wheel_dofs, wheel_rail, wheel_off, x0, V,
