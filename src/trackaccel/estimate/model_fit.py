@@ -348,11 +348,12 @@ def model_fit_displacement(
 
     correction: dict[str, Any] = {}
 
-    def place(full: np.ndarray, first: float, size: int, step: int = 1) -> np.ndarray:
+    def place(full: np.ndarray, first: float, size: int, step: int = 1, out: np.ndarray | None = None) -> np.ndarray:
         """``full`` (a template at the full rate) with its first sample at full-rate index
         ``first`` (a real number: linear interpolation between its samples), read at every
-        ``step``-th index from 0 on, ``size`` values; zero outside."""
-        out = np.zeros(size)
+        ``step``-th index from 0 on, ``size`` values; zero outside (``out``: a zeroed array of
+        ``size`` to write into)."""
+        out = np.zeros(size) if out is None else out
         j0 = max(0, math.ceil(first / step))
         j1 = min(size, math.floor((first + full.size - 1) / step) + 1)
         if j1 > j0:
@@ -475,9 +476,13 @@ def model_fit_displacement(
         return res, s, ks, A
 
     def disp_of(comps, ks, s) -> np.ndarray:
-        # the columns stacked as rows and transposed (a Fortran-ordered view): column_stack's
-        # strided copy of the record-long columns took ~45 ms a call, 0.2 s of a run record's fit
-        return np.array([place(c[4], ks[c[0]] + c[5], m) for c in comps]).T
+        # the columns written as the rows of one zeroed array and transposed (a Fortran-ordered
+        # view): column_stack's strided copy of the record-long columns took ~45 ms a call, and
+        # stacking a list of rows (np.array) still copied them all once more (~30 ms a call)
+        D = np.zeros((len(comps), m))
+        for j, c in enumerate(comps):
+            place(c[4], ks[c[0]] + c[5], m, out=D[j])
+        return D.T
 
     kb_mid = kb_grid[len(kb_grid) // 2]
     comps_mid = components(templates_at(kb_mid, 1.0))
@@ -512,7 +517,7 @@ def model_fit_displacement(
         return i, None
 
     # 1) the stiffness at the logged speed, every bogie placed
-    fits = [fit(components(templates_at(k, 1.0)), ks0, k, True) for k in kb_grid]
+    fits = [fit(comps_mid if k == kb_mid else components(templates_at(k, 1.0)), ks0, k, True) for k in kb_grid]
     # a best stiffness at an end of the grid: the grid grows that way (the data against the prior)
     for _ in range(MAX_GRID_EXTENSIONS):
         i = int(np.argmin([f[0] for f in fits]))

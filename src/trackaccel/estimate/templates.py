@@ -51,7 +51,7 @@ from trackaccel.model.params import (
     VehicleParams,
     vehicle_preset,
 )
-from trackaccel.model.simulate import simulate
+from trackaccel.model.simulate import seat_history, simulate
 
 log = logging.getLogger("trackaccel")
 
@@ -250,8 +250,19 @@ def _model_response(spec: BogieSpec, speed_kmh: float, site: int | None, kb: flo
     params = ModelParams(track=track, vehicle=veh, run=RunParams(speed_kmh=speed_kmh), defect=defect)
     # a template needs the response in the fit's band (2-30 Hz), not the contact's kHz: the
     # implicit scheme at a coarse step is 5-10x faster and within 1 % there (docs/accuracy.md)
-    res = simulate(params, energy=False) if dt is None else simulate(params, energy=False, scheme="newmark", dt=dt)
-    t_m, d_m, v_m, x_sleeper = _model_sleeper_series(res, params)
+    if dt is None:
+        t_m, d_m, v_m, x_sleeper = _model_sleeper_series(simulate(params, energy=False), params)
+    elif params.run.direction == "forward":
+        # only the instrumented node's history (the same numbers as the full result's); a lost
+        # contact is not warned about: the fit reads the quasi-static response in its band, which
+        # the re-contact impacts at this step barely move (docs/fit.md), and the warning repeated
+        # for every template run of a batch (docs/batch.md)
+        t_m, d_m, v_m, x_sleeper, lost = seat_history(params, dt=dt)
+        if lost:
+            log.debug("template %s at %g km/h, kb %.4g N/m: a wheel lost contact", veh.name, speed_kmh, kb)
+    else:
+        res = simulate(params, energy=False, scheme="newmark", dt=dt, warn_liftoff=False)
+        t_m, d_m, v_m, x_sleeper = _model_sleeper_series(res, params)
     v = speed_kmh / 3.6
     # time the bogie centre is over the sleeper (trailing axle at x_sleeper - axs/2)
     x_trail0 = params.run.start_bay * params.track.spacing

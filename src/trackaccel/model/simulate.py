@@ -175,7 +175,7 @@ def simulate(
             f"run: {nsteps} time steps (travel {prob.t_end * prob.speed:.2f} m at {params.run.speed_kmh:g} km/h, "
             f"dt {step:.3g} s) exceeds {MAX_STEPS}; raise the speed, shorten start_bay..end_bay or give a larger dt")
     if store_every is None:
-        store_every = max(1, int(round(OUTPUT_INTERVAL / step)), int(math.ceil(nsteps / MAX_STORED_ROWS)))
+        store_every = _default_store_every(step, nsteps)
     if int(store_every) < 1:
         raise ParameterError(f"store_every: must be >= 1, got {store_every}")
     if method == "default" and scheme == "zhai":
@@ -229,6 +229,64 @@ def simulate(
     log.debug("simulate %s: %d steps, %.3f s integration, %.3f s total", traj.method, traj.steps,
               traj.wall_time_s, res.wall_time_s)
     return res
+
+
+def _default_store_every(step: float, nsteps: int) -> int:
+    """Node-history decimation of a run: about every :data:`OUTPUT_INTERVAL`, at most
+    :data:`MAX_STORED_ROWS` rows."""
+    return max(1, int(round(OUTPUT_INTERVAL / step)), int(math.ceil(nsteps / MAX_STORED_ROWS)))
+
+
+def seat_history(params: ModelParams, *, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
+    """The reported rail-seat node's history of ``simulate(params, scheme="newmark", dt=dt,
+    energy=False, warn_liftoff=False)``, and nothing else of the run.
+
+    The same integration and the same numbers as that call's
+    :meth:`~trackaccel.model.result.SimResult.sleeper_rail_seat`, without the result's other
+    histories (every node's pad and ballast forces, wheel positions, provenance: ~5 ms of a
+    ~33 ms template run). For the estimation layer's template runs, which read only this node
+    (:func:`trackaccel.estimate.templates.bogie_response`).
+
+    Parameters
+    ----------
+    params : ModelParams
+        Forward travel only (``run.direction == "forward"``; :func:`simulate` for the reverse).
+    dt : float [s]
+        Newmark step.
+
+    Returns
+    -------
+    t : ndarray [s]
+    disp_down : ndarray [m]
+        Displacement positive DOWN from the track's rest state under its own weight.
+    vel_down : ndarray [m/s]
+    x_sleeper : float [m]
+        Position of the reported sleeper (nearest the defect, else the model centre).
+    contact_lost : bool
+        A wheel's force reached zero at some step.
+    """
+    if not isinstance(params, ModelParams):
+        raise ParameterError("params: must be a ModelParams")
+    if params.run.direction == "reverse":
+        raise ParameterError("seat_history: forward travel only (use simulate for direction='reverse')")
+    step = float(dt)
+    if not (step > 0 and np.isfinite(step)):
+        raise ParameterError(f"dt: must be positive, got {dt!r}")
+    tr_p = params.track
+    defect = make_defect(params.defect, tr_p.spacing, tr_p.length)
+    prob = build_problem(params, defect)
+    nsteps = int(math.ceil(prob.t_end / step * (1 - 1e-12)))
+    if nsteps > MAX_STEPS:
+        raise ParameterError(f"run: {nsteps} time steps (dt {step:.3g} s) exceeds {MAX_STEPS}; give a larger dt")
+    traj = run_newmark(prob, step, store_every=_default_store_every(step, nsteps), with_dissipation=False)
+    track = prob.track
+    defect_x, r = _defect_centre(defect)
+    x = defect_x if defect_x is not None else tr_p.length / 2
+    i = int(np.argmin(np.abs(track.x_nodes - x)))
+    rest = -track_rest_state(prob)[track.seat[i, r]]
+    k = int(track.sleeper[i, 0 if r == 0 else 3])
+    return (traj.t, -traj.U[:, k] - rest, -traj.V[:, k], float(track.x_nodes[i]),
+            bool(np.min(traj.F) <= 0.0))
 
 
 def _columns(U: np.ndarray, idx: np.ndarray) -> np.ndarray:
