@@ -87,13 +87,36 @@ FINE_KB_STEPS = 13
 
 
 @functools.lru_cache(maxsize=16)
-def _bandpass_sos(fs: float, lo: float, hi: float) -> np.ndarray:
-    return sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+def _bandpass_design(fs: float, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The band-pass's sections, their steady-state initial conditions (``sosfilt_zi``) and the
+    odd extension's length ``sosfiltfilt`` uses by default (scipy's ``3 * ntaps``). Private and
+    never written to (scipy's filter wants writable buffers, so they are not flagged read-only)."""
+    sos = sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    return sos, sps.sosfilt_zi(sos), 3 * ntaps
 
 
 def _bandpass(x: np.ndarray, fs: float, lo: float, hi: float) -> np.ndarray:
-    # a copy of the cached design: scipy's filter wants a writable buffer
-    return sps.sosfiltfilt(_bandpass_sos(float(fs), float(lo), float(hi)).copy(), x)
+    """``scipy.signal.sosfiltfilt`` of the order-2 Butterworth band-pass (odd extension of the
+    default length), bit for bit, with less work: the design and its initial conditions are made
+    once per band, and when the extended signal starts with zeros (a template padded for the
+    filters, ``components`` below: 70-80 % of its samples are padding) the forward pass starts
+    at its first nonzero sample: from a zero state, zeros in give exact zeros out and leave the
+    state zero (tests/estimate/test_model_fit_filters.py)."""
+    sos, zi, edge = _bandpass_design(float(fs), float(lo), float(hi))
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size <= edge:
+        return sps.sosfiltfilt(sos, x)  # scipy's own route (and its error for a short signal)
+    # scipy's odd extension (signal._arraytools.odd_ext), written out for one axis
+    ext = np.concatenate((2 * x[:1] - x[edge:0:-1], x, 2 * x[-1:] - x[-2:-(edge + 2):-1]))
+    k0 = int(np.argmax(ext != 0))  # the first nonzero sample (0 when there is none)
+    if k0 > 0:  # ext[0] == 0: scipy's initial state zi * ext[0] is zero
+        y = np.zeros(ext.size)
+        y[k0:] = sps.sosfilt(sos, ext[k0:])
+    else:
+        y = sps.sosfilt(sos, ext, zi=zi * ext[:1])[0]
+    y = sps.sosfilt(sos, y[::-1], zi=zi * y[-1:])[0]
+    return y[::-1][edge:-edge]
 
 
 def as_specs(bogies: Sequence[Any]) -> list[BogieSpec]:
@@ -310,9 +333,10 @@ def model_fit_displacement(
             parts = []
             for t in tl:
                 pad = int(TEMPLATE_PAD_S * fs)  # room for the roll-off and the band-pass to act
-                a_t = np.r_[np.zeros(pad), t.acc, np.zeros(pad)]
-                if hp is not None:
-                    a_t = sps.sosfilt(hp, a_t)
+                a_t = np.zeros(2 * pad + t.acc.size)
+                a_t[pad:pad + t.acc.size] = t.acc
+                if hp is not None:  # from a zero state the leading zeros filter to zeros: skipped
+                    a_t[pad:] = sps.sosfilt(hp, a_t[pad:])
                 i_r0 = t.i0 - pad
                 ph = (-i_r0) % dec  # the decimated template of a centre on the section's decimated grid
                 bp = _bandpass(a_t, fs, lo, hi)
