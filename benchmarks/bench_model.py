@@ -7,7 +7,10 @@ evaluations, the speed ratio and the differences of the peak contact force and p
 displacement; then the cost of one model run inside the fit (the fit's own job function).
 
 Targets (issue 12): one run under 0.03 s of integration, >= 100x faster than the reference, peaks
-within 0.5 %. (The fits: benchmarks/bench_fit.py; the batch: benchmarks/bench_batch.py.)
+within 0.5 %; the whole ``trackaccel simulate`` process under 0.5 s warm, printed beside its floor (a
+``python -c`` importing exactly the libraries the command loads, timed in turn with it in the same
+machine state: the target is judged against that floor). (The fits: benchmarks/bench_fit.py; the
+batch: benchmarks/bench_batch.py.)
 
 ``--grid`` instead checks the default step's accuracy over the whole grid of issue 12: every
 vehicle preset x speeds 60-130 km/h x every named defect, the trailing axle from bay 8.5 to 11.3
@@ -18,6 +21,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_model.py [--repeat 5] [--ref-rtol 1e-6] [--json]
     .venv/bin/python benchmarks/bench_model.py --grid [--speeds 60,70,80,90,100,110,120,130] [--json]
+    .venv/bin/python benchmarks/bench_model.py --process-only [--process-repeat 7]   # the command vs its floor
 """
 
 from __future__ import annotations
@@ -30,7 +34,11 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 GRID_SPEEDS = (60, 70, 80, 90, 100, 110, 120, 130)
 
@@ -66,6 +74,74 @@ def fit_run_cost(repeat: int) -> dict:
     return {"case": "fit job: site 1, AQMH 4228, 110 km/h, kb 35 MN/m", "runs": repeat,
             "wall_time_s_median": sorted(walls)[len(walls) // 2], "wall_time_s_min": min(walls),
             "cpu_time_s_median": sorted(cpus)[len(cpus) // 2]}
+
+
+SIMULATE_ARGS = ["simulate", "--vehicle", "aqmh4228", "--speed", "110", "--kb", "35e6", "--defect", "site1"]
+
+#: Lists the third-party libraries the command has loaded when it is done (run in a child).
+_LIBRARIES = r"""
+import importlib.util, json, sys
+from trackaccel.cli import main
+try:
+    main(sys.argv[1:], standalone_mode=False)
+finally:
+    def importable(t):
+        try:
+            return importlib.util.find_spec(t) is not None
+        except ValueError:  # a module made at run time (cython_runtime): nothing to import
+            return False
+    tops = {m.split(".")[0] for m in list(sys.modules)}
+    libs = {t for t in tops if not t.startswith("_") and t not in sys.stdlib_module_names
+            and t != "trackaccel" and importable(t)}
+    # every public module of those libraries that the command loaded, in load order
+    mods = [m for m in list(sys.modules) if m.split(".")[0] in libs
+            and not any(p.startswith("_") for p in m.split("."))]
+    print("LIBRARIES " + json.dumps({"libraries": sorted(libs), "modules": mods}))
+"""
+
+
+def _command() -> list[str]:
+    script = Path(sys.executable).with_name("trackaccel")  # the console script of this environment
+    return [str(script)] if script.is_file() else [sys.executable, "-c", "import sys; from trackaccel.cli import main; sys.exit(main())"]
+
+
+def _timed(cmd: list[str]) -> tuple[float, float]:
+    """Wall and CPU [s] (user + system of the child) of one whole process."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def process_cost(repeat: int) -> dict:
+    """The whole ``trackaccel simulate`` process (warm: numba's cache filled by a first, uncounted
+    run) against its floor, a ``python -c`` that imports exactly the third-party modules the
+    command has loaded when it ends (every public module of those libraries, listed by running
+    the command once in a child; their private modules come with them), started in turn
+    (command, floor, command, ...) so that both see the same machine state. Medians of ``repeat``
+    pairs; ``over_floor`` is the median of the pairwise differences."""
+    out = subprocess.run([sys.executable, "-c", _LIBRARIES, *SIMULATE_ARGS], check=True, capture_output=True,
+                         text=True)
+    found = json.loads(next(ln for ln in out.stdout.splitlines() if ln.startswith("LIBRARIES "))[10:])
+    libs, mods = found["libraries"], found["modules"]
+    floor = [sys.executable, "-c", "import importlib\nfor m in " + repr(mods) + ":\n    importlib.import_module(m)"]
+    cmd = [*_command(), *SIMULATE_ARGS]
+    _timed(cmd)  # warm-up (numba's cache, the file system's)
+    _timed(floor)
+    pairs = [(_timed(cmd), _timed(floor)) for _ in range(repeat)]
+
+    def med(xs):
+        return sorted(xs)[len(xs) // 2]
+
+    return {"command": "trackaccel " + " ".join(SIMULATE_ARGS),
+            "floor": f"python -c importing the {len(mods)} public modules of {', '.join(libs)} that the command loads",
+            "libraries": libs, "pairs": repeat,
+            "command_wall_s": med([c[0] for c, _ in pairs]), "command_cpu_s": med([c[1] for c, _ in pairs]),
+            "floor_wall_s": med([f[0] for _, f in pairs]), "floor_cpu_s": med([f[1] for _, f in pairs]),
+            "over_floor_wall_s": med([c[0] - f[0] for c, f in pairs]),
+            "over_floor_cpu_s": med([c[1] - f[1] for c, f in pairs])}
 
 
 def grid(speeds: list[float], ref_rtol: float, ref_atol: float, as_json: bool) -> None:
@@ -119,9 +195,21 @@ def main() -> None:
     ap.add_argument("--ref-atol", type=float, default=1e-9, help="reference RK45 absolute tolerance [m, m/s]")
     ap.add_argument("--grid", action="store_true", help="accuracy of the default step over the whole grid")
     ap.add_argument("--speeds", default=",".join(map(str, GRID_SPEEDS)), help="grid speeds [km/h], comma list")
+    ap.add_argument("--process-repeat", type=int, default=5,
+                    help="pairs of (whole trackaccel simulate process, its library floor) to time; 0: none")
+    ap.add_argument("--process-only", action="store_true", help="only the simulate process against its floor")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
 
+    if a.process_only:
+        proc = process_cost(max(1, a.process_repeat))
+        proc["load_average_1min"] = os.getloadavg()[0]
+        if a.json:
+            print(json.dumps(proc, indent=2))
+        else:
+            for k, v in proc.items():
+                print(f"{k:20s} {v}")
+        return
     if a.grid:
         grid([float(x) for x in a.speeds.split(",")], a.ref_rtol, a.ref_atol, a.json)
         return
@@ -150,6 +238,7 @@ def main() -> None:
     ref = simulate(p, method="reference", rtol=a.ref_rtol, atol=a.ref_atol, energy=False)
     ref_total, ref_cpu = time.perf_counter() - t0, time.process_time() - c0
     fit = fit_run_cost(a.repeat)
+    proc = process_cost(a.process_repeat) if a.process_repeat > 0 else None
 
     def scheme_row(r, total, cpu):
         return {"wall_time_s": total, "cpu_time_s": cpu, "integration_s": r.integration_s, "steps": r.steps,
@@ -178,6 +267,7 @@ def main() -> None:
         "cpu_ratio": ref_cpu / best_cpu,
         "fit_evaluation_cpu_ratio": ref_cpu / fe_cpu,
         "fit_run": fit,
+        "simulate_process": proc,
         "load_average_1min": os.getloadavg()[0],
         "simulated_time_s": float(fast.t[-1]),
     }
@@ -187,6 +277,8 @@ def main() -> None:
         "ratio_at_least_100": out["speed_ratio"] >= 100,
         "peaks_within_0.5pct": abs(d["peak_force_rel_diff"]) < 0.005 and abs(d["peak_displacement_rel_diff"]) < 0.005,
     }
+    if proc is not None:
+        out["targets"]["simulate_process_under_0.5s"] = proc["command_wall_s"] < 0.5
     if a.json:
         print(json.dumps(out, indent=2))
         return
@@ -207,6 +299,11 @@ def main() -> None:
           f"simulated {out['simulated_time_s']:.3f} s of travel; load average {out['load_average_1min']:.1f}")
     print(f"fit run   : {fit['wall_time_s_median']:.4f} s wall median ({fit['wall_time_s_min']:.4f} min, "
           f"{fit['cpu_time_s_median']:.4f} s CPU) per model run inside the fit ({fit['case']})")
+    if proc is not None:
+        print(f"process   : {proc['command']}: {proc['command_wall_s']:.3f} s wall, {proc['command_cpu_s']:.3f} s CPU "
+              f"(median of {proc['pairs']}); floor {proc['floor_wall_s']:.3f} s wall, {proc['floor_cpu_s']:.3f} s CPU "
+              f"({proc['floor']}); over the floor {proc['over_floor_wall_s']:+.3f} s wall, "
+              f"{proc['over_floor_cpu_s']:+.3f} s CPU")
     print("targets   :", ", ".join(f"{k}={'PASS' if v else 'FAIL'}" for k, v in out["targets"].items()))
 
 

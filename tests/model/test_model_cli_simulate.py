@@ -72,3 +72,15 @@ def test_help_teaches(runner):
     res = runner.invoke(main, ["simulate", "--help"])
     assert res.exit_code == 0
     assert "Examples" in res.output and "--defect" in res.output and "--params" in res.output
+
+
+def test_json_keeps_the_energy_balance_and_the_text_prints_the_same_numbers(runner):
+    # the text does not print the energy balance, so only --json and --out compute it; the
+    # numbers the text prints are the JSON's
+    args = ["simulate", "--vehicle", "gm", "--speed", "90", "--kb", "35e6", "--defect", "site1"]
+    d = json.loads(runner.invoke(main, [*args, "--json"]).output)
+    for k in ("energy_balance_relative_residual", "dissipated_total_j", "work_input_j"):
+        assert k in d
+    text = runner.invoke(main, args).output
+    assert f"{d['peak_sleeper_displacement_mm']:.3f} mm" in text
+    assert f"peak {d['peak_contact_force_kn']:.1f} kN, minimum {d['min_contact_force_kn']:.1f} kN" in text

@@ -100,7 +100,10 @@ def simulate(vehicle, speed, kb, defect, direction, params_file, out_path, plot_
     if scheme not in ("zhai", "newmark"):
         raise ParameterError(f"--scheme: must be 'zhai' or 'newmark', got {scheme!r}")
     params = build_params(vehicle, speed, kb, defect, direction, params_file, sleeper_inertia)
-    res = run(params, method=method, dt=dt, progress=method == "reference", scheme=scheme)
+    # the whole-system energy balance is in the --json summary and the --out file's metadata, not
+    # in the text: the text alone does not pay for it (~10 % of the run after the imports)
+    res = run(params, method=method, dt=dt, progress=method == "reference", scheme=scheme,
+              energy=bool(as_json or out_path))
     if out_path:
         # deferred on purpose: pyarrow costs ~1 s of the process and only --out needs it
         from trackaccel.io.simulation import write_simulation
