@@ -84,6 +84,9 @@ MAX_GRID_EXTENSIONS = 2
 KB_LIMITS = (5e6, 200e6)
 #: Points of the fine stiffness grid between the best coarse point's neighbours.
 FINE_KB_STEPS = 13
+#: Templates between stiffness grid points from the grid points' filtered templates (True) or
+#: filtered again (False: the former route; the two agree to rounding, see ``components_at``).
+COMBINE_FILTERED = True
 
 
 @functools.lru_cache(maxsize=16)
@@ -328,6 +331,14 @@ def model_fit_displacement(
         """(bogie, kind, band-passed decimated acc, its first index rel. to the centre [decimated],
         displacement, its first index [samples], rolled-off acc, its first index [samples],
         band-passed acc at the full rate) of every part of every bogie."""
+        return _per_bogie(filtered(tmpl_by_spec))
+
+    def _per_bogie(done: dict[BogieSpec, list[tuple]]) -> list[tuple]:
+        return [(bi, *p) for bi, s in enumerate(specs) for p in done[s]]
+
+    def filtered(tmpl_by_spec: dict[BogieSpec, list[_Template]]) -> dict[BogieSpec, list[tuple]]:
+        """Each distinct bogie's parts rolled off and band-passed (the tuples of ``components``
+        without the bogie index)."""
         done: dict[BogieSpec, list[tuple]] = {}
         for s, tl in tmpl_by_spec.items():
             parts = []
@@ -342,18 +353,66 @@ def model_fit_displacement(
                 bp = _bandpass(a_t, fs, lo, hi)
                 parts.append((t.kind, bp[ph::dec], (i_r0 + ph) // dec, t.disp, t.i0, a_t, i_r0, bp))
             done[s] = parts
-        return [(bi, *p) for bi, s in enumerate(specs) for p in done[s]]
+        return done
+
+    def lagrange(kb: float) -> tuple[tuple[float, ...], list[float]]:
+        """The three grid points around the nearest one to ``kb`` and their Lagrange weights in
+        log kb (linear interpolation between two grid points a factor 1.65 apart biased the fitted
+        kb by about +2 % and the peak by about -0.6 % on noise-free records of the fit's own
+        model)."""
+        x = np.log(kb_grid)
+        i = min(max(int(np.argmin(np.abs(x - math.log(kb)))), 1), len(kb_grid) - 2)
+        xs, u = x[i - 1:i + 2], math.log(kb)
+        return kb_grid[i - 1:i + 2], [float(np.prod([(u - xs[b]) / (xs[a] - xs[b]) for b in range(3) if b != a]))
+                                      for a in range(3)]
+
+    # The filtered templates of the grid points at one time scale (``grid_sigma``), kept so that a
+    # stiffness between grid points combines them (:func:`components_at`) instead of filtering
+    # the combined templates again: the mix in log kb, the time scale, the speed correction, the
+    # roll-off and the band-pass are all linear, so the two orders agree to rounding, and the
+    # fine stiffness grid with the peak's sensitivity (15 of a run record's ~33 filterings) costs
+    # additions only. The fitted stiffness, a parabola's vertex through residuals that differ in
+    # their last bits, moves by about 1e-10 of itself: the batch's peaks by at most 2.5e-10 of
+    # themselves on the committed run records (docs/batch.md "Speed").
+    grid_filtered: dict[float, dict[BogieSpec, list[tuple]]] = {}
+    grid_sigma: list[float | None] = [None]
+
+    def grid_components(kb: float, sigma: float) -> list[tuple]:
+        """``components(templates_at(kb, sigma))`` of a grid point, kept for :func:`components_at`."""
+        if grid_sigma[0] != sigma:
+            grid_filtered.clear()
+            grid_sigma[0] = sigma
+        grid_filtered[kb] = filtered(templates_at(kb, sigma))
+        return _per_bogie(grid_filtered[kb])
+
+    def components_at(kb: float, sigma: float) -> list[tuple]:
+        """``components(templates_at(kb, sigma))``, from the kept grid points when it can be."""
+        if not COMBINE_FILTERED or kb in raw or len(kb_grid) < 3 or sigma != grid_sigma[0]:
+            return components(templates_at(kb, sigma))
+        near, w3 = lagrange(kb)
+        got = [grid_filtered.get(k) for k in near]
+        if any(g is None for g in got):
+            return components(templates_at(kb, sigma))
+        done: dict[BogieSpec, list[tuple]] = {}
+        for sp in uniq:
+            rows = [g[sp] for g in got]
+            if len({len(r) for r in rows}) != 1:
+                return components(templates_at(kb, sigma))
+            parts = []
+            for ps in zip(*rows, strict=True):
+                k0, _, j0, d0, i0, a0, r0, b0 = ps[0]
+                if any((q[0], q[2], q[4], q[6], q[3].size, q[5].size) != (k0, j0, i0, r0, d0.size, a0.size)
+                       for q in ps[1:]):  # the grid points' templates do not share a time axis
+                    return components(templates_at(kb, sigma))
+                bp = w3[0] * ps[0][7] + w3[1] * ps[1][7] + w3[2] * ps[2][7]
+                parts.append((k0, bp[(-r0) % dec::dec], j0, w3[0] * d0 + w3[1] * ps[1][3] + w3[2] * ps[2][3], i0,
+                              w3[0] * a0 + w3[1] * ps[1][5] + w3[2] * ps[2][5], r0, bp))
+            done[sp] = parts
+        return _per_bogie(done)
 
     def templates_at(kb: float, sigma: float) -> dict[BogieSpec, list[_Template]]:
         if kb not in raw and len(kb_grid) >= 3:
-            # Lagrange weights of the three grid points around the nearest one (linear
-            # interpolation between two grid points a factor 1.65 apart biased the fitted kb by
-            # about +2 % and the peak by about -0.6 % on noise-free records of the fit's own model)
-            x = np.log(kb_grid)
-            i = min(max(int(np.argmin(np.abs(x - math.log(kb)))), 1), len(kb_grid) - 2)
-            near = kb_grid[i - 1:i + 2]
-            xs, u = x[i - 1:i + 2], math.log(kb)
-            w3 = [float(np.prod([(u - xs[b]) / (xs[a] - xs[b]) for b in range(3) if b != a])) for a in range(3)]
+            near, w3 = lagrange(kb)
         if kb in raw:
             base = raw[kb]
         elif len(kb_grid) < 3:  # between two grid points: interpolated linearly in log kb
@@ -509,7 +568,7 @@ def model_fit_displacement(
         return D.T
 
     kb_mid = kb_grid[len(kb_grid) // 2]
-    comps_mid = components(templates_at(kb_mid, 1.0))
+    comps_mid = grid_components(kb_mid, 1.0)
     if t_guess_s:
         if len(t_guess_s) != len(specs):
             raise ParameterError("t_guess_s needs one time per bogie")
@@ -541,7 +600,7 @@ def model_fit_displacement(
         return i, None
 
     # 1) the stiffness at the logged speed, every bogie placed
-    fits = [fit(comps_mid if k == kb_mid else components(templates_at(k, 1.0)), ks0, k, True) for k in kb_grid]
+    fits = [fit(comps_mid if k == kb_mid else grid_components(k, 1.0), ks0, k, True) for k in kb_grid]
     # a best stiffness at an end of the grid: the grid grows that way (the data against the prior)
     for _ in range(MAX_GRID_EXTENSIONS):
         i = int(np.argmin([f[0] for f in fits]))
@@ -552,7 +611,7 @@ def model_fit_displacement(
         if not KB_LIMITS[0] <= k_new <= KB_LIMITS[1]:
             break
         raw[k_new] = {sp: _raw_templates(sp, k_new, common, split_dynamic) for sp in uniq}
-        f_new = fit(components(templates_at(k_new, 1.0)), ks0, k_new, True)
+        f_new = fit(grid_components(k_new, 1.0), ks0, k_new, True)
         kb_grid = (k_new, *kb_grid) if i == 0 else (*kb_grid, k_new)
         fits = [f_new, *fits] if i == 0 else [*fits, f_new]
     res_kb = np.array([f[0] for f in fits])
@@ -576,14 +635,14 @@ def model_fit_displacement(
             correction.update(sigma=sigma, delta={sp: [_blend([e], [c], 1.0, add=True, sign=-1.0)[0]
                                                        for e, c in zip(exact_t[sp], scaled[sp], strict=True)]
                                                   for sp in uniq})
-        res_kb = np.array([fit(components(templates_at(k, sigma)), ks, k, False)[0] for k in kb_grid])
+        res_kb = np.array([fit(grid_components(k, sigma), ks, k, False)[0] for k in kb_grid])
     # 4) the stiffness on a fine grid between the best grid point's neighbours (templates
     #    interpolated in log kb: the misfit is far from a parabola over the coarse grid)
     i_kb = int(np.argmin(res_kb))
     if len(kb_grid) > 1:
         a_, b_ = max(i_kb - 1, 0), min(i_kb + 1, len(kb_grid) - 1)
         fine = np.exp(np.linspace(math.log(kb_grid[a_]), math.log(kb_grid[b_]), FINE_KB_STEPS))
-        res_fine = np.array([fit(components(templates_at(float(k), sigma)), ks, float(k), False)[0] for k in fine])
+        res_fine = np.array([fit(components_at(float(k), sigma), ks, float(k), False)[0] for k in fine])
         j, xv = best_on_grid(np.log(fine), res_fine)
         kb_fit = float(fine[j] if xv is None else math.exp(xv))
         kb_curve, res_curve = np.log(fine), res_fine
@@ -628,7 +687,7 @@ def model_fit_displacement(
         return (dpdx * sx) ** 2
 
     def peak_at_kb(x: float) -> float:
-        c = components(templates_at(math.exp(x), sigma))
+        c = components_at(math.exp(x), sigma)
         _, s_, ks_, _ = fit(c, ks, math.exp(x), False)
         return -float(np.min(disp_of(c, ks_, s_) @ s_))
 
