@@ -70,18 +70,31 @@ class Problem:
     K_track_band: np.ndarray | None = None  # track K in lower band storage (static solutions)
 
 
-def _band_width(A: sp.spmatrix) -> int:
+def _rows_cols(A: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """(rows, columns, values, unique) of the stored entries; ``unique``: no (row, column) twice.
+    A CSR matrix is read in place (its row of each entry from ``indptr``): the COO conversion
+    cost ~0.4 ms a call, three to five calls per model run."""
+    if isinstance(A, (sp.csr_matrix, sp.csr_array)):
+        rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+        return rows, A.indices, A.data, bool(A.has_canonical_format)
     A = sp.coo_matrix(A)
-    return int(np.max(np.abs(A.row - A.col))) if A.nnz else 0
+    return A.row, A.col, A.data, False
+
+
+def _band_width(A: sp.spmatrix) -> int:
+    rows, cols, _, _ = _rows_cols(A)
+    return int(np.max(np.abs(rows - cols))) if rows.size else 0
 
 
 def _to_lower_band(A: sp.spmatrix, bw: int) -> np.ndarray:
     """Symmetric sparse matrix -> lower band storage ``ab[k, j] = A[j+k, j]``."""
-    A = sp.coo_matrix(A)
-    n = A.shape[0]
-    ab = np.zeros((bw + 1, n))
-    keep = A.row >= A.col
-    np.add.at(ab, (A.row[keep] - A.col[keep], A.col[keep]), A.data[keep])
+    rows, cols, data, unique = _rows_cols(A)
+    ab = np.zeros((bw + 1, A.shape[0]))
+    keep = rows >= cols
+    if unique:  # each entry once (canonical CSR): placed, as adding it to zero would
+        ab[rows[keep] - cols[keep], cols[keep]] = data[keep]
+    else:
+        np.add.at(ab, (rows[keep] - cols[keep], cols[keep]), data[keep])
     return ab
 
 
