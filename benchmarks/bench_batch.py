@@ -14,7 +14,10 @@ Both wall and CPU time (this process and its workers) are printed: on the shared
 CPU time is the robust measure. The in-process baseline, timed after the batch (so the batch
 stays cold): one template model run of the fit's evaluation mode (Newmark at the preset's
 ``template_dt``), median of 5; the batch's CPU per run record is printed as a ratio to it
-(``cpu_per_run_record_in_model_runs``), which load on the machine leaves nearly unchanged.
+(``cpu_per_run_record_in_model_runs``), which load on the machine leaves nearly unchanged. (Since
+2026-12-24 evening a template run computes only the instrumented node's history,
+``model.simulate.seat_history``: the baseline is ~15 % cheaper than before for the same kernel,
+so ratios from before and after that change are not comparable.)
 
 A speed target, not a test: it prints the numbers and never fails the test suite.
 """
