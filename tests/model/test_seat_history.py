@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from trackaccel.errors import ParameterError
-from trackaccel.model.params import DefectParams, ModelParams, RunParams, TrackParams, vehicle_preset
+from trackaccel.model.params import (
+    DefectParams,
+    ModelParams,
+    RunParams,
+    TrackParams,
+    vehicle_preset,
+)
 from trackaccel.model.simulate import seat_history, simulate
 
 

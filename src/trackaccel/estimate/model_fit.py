@@ -390,9 +390,9 @@ def model_fit_displacement(
         if not COMBINE_FILTERED or kb in raw or len(kb_grid) < 3 or sigma != grid_sigma[0]:
             return components(templates_at(kb, sigma))
         near, w3 = lagrange(kb)
-        got = [grid_filtered.get(k) for k in near]
-        if any(g is None for g in got):
+        if any(k not in grid_filtered for k in near):
             return components(templates_at(kb, sigma))
+        got = [grid_filtered[k] for k in near]
         done: dict[BogieSpec, list[tuple]] = {}
         for sp in uniq:
             rows = [g[sp] for g in got]
