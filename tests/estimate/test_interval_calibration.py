@@ -174,5 +174,8 @@ def test_a_failed_fit_says_the_peak_is_not_determined():
         assert abs(e) < 0.5, (e, loads, times)  # a fit that did not fail is not 3x off
         return
     assert res.fit["peak_sigma_rel"] == FAILED_FIT_SIGMA
+    # the reason reaches the result (and the JSON's fit) and the caveat names a failed fit
+    assert res.fit["peak_sigma_parts"]["failed"], res.fit
+    assert res.caveat is not None and res.caveat.startswith("the fit failed"), res.caveat
     lo, hi = res.peak_interval_mm
     assert lo <= case.true_peak_mm <= hi and hi / lo > 20

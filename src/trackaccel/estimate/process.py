@@ -310,9 +310,19 @@ def _model_fit(record, ctx: RecordContext, mname, pname, *, factor, window, pola
                   "a window-alone fit had about twice the whole-run error in the study (MARE 16 %) and no "
                   "interval is claimed; it is only as good as the bogie placement and the model "
                   "(docs/accuracy.md); process the whole run record where there is one")
+    elif interval is not None and ((res.fit or {}).get("peak_sigma_parts") or {}).get("failed"):
+        caveat = (f"the fit failed ({res.fit['peak_sigma_parts']['failed']}): the peak is not determined "
+                  f"(the 95 % interval spans a factor of {interval.width_ratio():.0f}); check the vehicle, "
+                  "speed and the record's edges")
     elif interval is not None and interval.width_ratio() > 2.0:
-        caveat = (f"the 95 % interval spans a factor of {interval.width_ratio():.1f}: the record's noise leaves "
-                  "the peak poorly determined")
+        parts = interval.parts or {}
+        noise_hw = float(parts.get("noise_half_width", math.inf))
+        model_hw = max(float(parts.get("model_error_half_width_lo", 0.0)),
+                       float(parts.get("model_error_half_width_hi", 0.0)))
+        why = ("the record's noise leaves the peak poorly determined" if noise_hw >= model_hw else
+               "the model error (what the fit's model cannot express: a void, a hanging sleeper, a vehicle "
+               "unlike its preset) and the record's noise leave the peak poorly determined")
+        caveat = f"the 95 % interval spans a factor of {interval.width_ratio():.1f}: {why}"
     return ProcessResult(result=res, interval=interval, caveat=caveat, context=ctx, note=note or ctx.source)
 
 

@@ -411,7 +411,7 @@ def result_from_method(record: Record, acc_rec: Record, disp: np.ndarray, info: 
 #: What a fitting method's ``info`` may carry into :attr:`DisplacementResult.fit`.
 FIT_KEYS = ("kb_fit_n_per_m", "scales", "t_fit_s", "band_rms_residual", "speed_kmh", "speed_scale",
             "load_scales", "kb_prior_n_per_m", "stiffness_scale", "n_bogies", "peak_sigma_rel", "template_source",
-            "template_dt_s", "located")
+            "template_dt_s", "located", "peak_sigma_parts")
 
 
 __all__ = [
