@@ -241,7 +241,7 @@ def test_integrated_both_ways_the_narrower_interval_wins():
 
     # two bogies 0.6 s apart at 60 km/h (a rest between them) through the quiet tape: the route
     # integrates in pieces and whole, reports both, and takes the one whose 95 % interval is
-    # narrower (hi / lo; reaching 0 counts as the widest). Then the same record with the pieces'
+    # narrower (hi - lo in mm: both bound the same peak). Then the same record with the pieces'
     # interval made to lose (the whole pass's propagated last is replaced by a narrower one):
     # the whole integration is taken. Exact: the rule compares two numbers.
     ch = chain_level("quiet-tape")
@@ -258,9 +258,9 @@ def test_integrated_both_ways_the_narrower_interval_wins():
     assert e.method == "quiet-baseline"
     won, lost = e.candidates["quiet-baseline"], e.candidates[cf.QUIET_BASELINE_OTHER]
     assert {won["integration"], lost["integration"]} == {"pieces", "whole"}
-    wr = won["interval_width_ratio"] or math.inf
-    lr = lost["interval_width_ratio"] or math.inf
-    assert wr <= lr
+    ww = won["peak_interval_mm"][1] - won["peak_interval_mm"][0]
+    lw = lost["peak_interval_mm"][1] - lost["peak_interval_mm"][0]
+    assert ww <= lw
     assert e.params["integration"] == won["integration"]
     assert e.interval_width_ratio == won["interval_width_ratio"]
     # make the other integration's interval the narrower one: it must win
@@ -300,3 +300,42 @@ def test_an_estimate_that_never_goes_down_still_gets_an_interval():
     assert lo == 0.0
     # the noise alone moves the peak by at most ~4 sigma of 1e-5 m: a high end of a few hundredths of a mm
     assert 0.0 < hi < 0.1
+
+
+@pytest.mark.slow  # about 60 s of CPU on the shared machine (two integrations, 24 surrogates of 30 s each)
+def test_a_long_record_with_one_train_stays_on_the_quiet_baseline():
+    from trackaccel.bogie_plan import plan_run
+    from trackaccel.catalog import load_catalog
+    from trackaccel.synth.recording import chain_for_test, truth_for_plan
+
+    # a user's record: 30 s at 32 kHz with one train in its middle (catalog run 97's consist, 8.9
+    # s, ten rests between its bogies; beam truth) through the quiet-tape chain. Before: the
+    # outer stretches were refined on one integration over the whole train, whose noise (a floor
+    # of ~100 mm) set the threshold: the stretch after the train moved 5.8 s into it, the pass
+    # left to integrate was 1.8 s of the train held at rest at both ends, peak 90 mm against
+    # 3.6 mm with hi / lo 1.6 (in a 60 s record: the stretch 0.85 s in, the rests after it lost,
+    # fft-5hz, -64 %). Now each outer stretch is refined on its own piece: the route integrates
+    # in pieces between the rests, and the stretches lie outside the train's motion. The error is
+    # noise-limited (the locomotives' first piece has no rest for 1.8 s: a floor of ~1.3 mm), so
+    # the tolerance is the route's own 95 % interval, which must hold the truth, and the error
+    # must stay within 2 noise floors (measured +37 %, 1.1 floors).
+    plan = plan_run(load_catalog(), 97)
+    truth = truth_for_plan(plan, source="beam")
+    n = int(30 * FS)
+    acc, disp = np.zeros(n), np.zeros(n)
+    a0 = (n - truth.acc.size) // 2
+    acc[a0:a0 + truth.acc.size] = truth.acc
+    disp[a0:a0 + truth.disp.size] = truth.disp
+    ch = chain_for_test(plan.test, "quiet-tape")
+    v = measure(acc, ch, 11).volts
+    x = (v - np.median(v[:3200])) * ch.true_factor
+    tp = -1e3 * disp.min()
+    e = estimate_context_free(x, FS, factor=ch.true_factor)
+    assert e.method == "quiet-baseline"
+    assert e.params["integration"] == "pieces" and e.params["pieces"] >= 5
+    moving = np.flatnonzero(np.abs(disp) > 0.02 * np.abs(disp).max())
+    spans = e.params["quiet_spans_samples"]
+    assert spans[0][1] <= moving[0] and spans[-1][0] >= moving[-1]
+    lo, hi = e.peak_interval_mm
+    assert lo <= tp <= hi
+    assert abs(e.peak_mm - tp) < 2 * e.noise_floor_mm

@@ -150,3 +150,35 @@ def test_piecewise_plan_holds_the_rest_between_two_pulses():
     two = PiecewiseQuietBaselinePlan(n, FS, [before, rest, after], **kw).apply(nz)[0]
     f0, f1 = before[1], after[0]
     assert np.sqrt(np.mean(two[:, f0:f1] ** 2)) < 0.8 * np.sqrt(np.mean(one[:, f0:f1] ** 2))
+
+
+def test_outer_stretches_are_refined_on_their_own_pieces_between_the_rests():
+    # three analytic pulses with 0.5 s rests between them (given, as the detector finds them) and
+    # a burst of acceleration noise in the middle piece only, 3000 times the rest of the record's
+    # (a piece whose noise rivals its peak: a locomotive's pair of bogies with no rest between).
+    # Refined with the rests, each outer stretch is read off its own piece: it ends where the
+    # first pulse passes 0.5 % of its peak less the 20 ms pad (26 ms - 20 ms after the pulse
+    # starts, by the sin^4 shape), i.e. within 10 ms of the pulse, and never beyond the nearest
+    # rest (measured 6.9 ms before / 6.8 ms after). Read off one integration of the whole pass,
+    # the burst's displacement set the threshold and the stretches stayed 54 ms and 177 ms away
+    # (on a train at quiet-tape the same thing cut the stretch after it 5.8 s into the train).
+    n = int(4.0 * FS)
+    t0s = (0.8, 1.6, 2.4)
+    a = np.zeros(n)
+    for t0 in t0s:
+        t, _, ai = pulse(n, t0)
+        a += ai
+    burst = (t > 1.6) & (t < 1.9)
+    a = a + np.where(burst, 30.0, 0.01) * np.random.default_rng(5).standard_normal(n)
+    am = sps.sosfilt(sps.butter(2, 1.0, btype="highpass", fs=FS, output="sos"), a) + 5.0
+    before, after = (0, int(0.6 * FS)), (int(2.9 * FS), n)
+    rests = [(int(1.15 * FS), int(1.55 * FS)), (int(1.95 * FS), int(2.35 * FS))]
+    kw = dict(sensor_highpass=(1.0, 2), hum_hz=None, degree=7)
+    (b0, b1), (a0, a1) = refine_quiet_spans(am, FS, (before, after), rests=rests, **kw)
+    assert (b0, a1) == (0, n)
+    assert abs(b1 / FS - t0s[0]) < 0.01
+    assert abs(a0 / FS - (t0s[-1] + T)) < 0.01
+    assert b1 < rests[0][0] and a0 > rests[-1][1]
+    # without the rests: one integration over the pass, the stretches far from the pulses
+    (_, c1), (c0, _) = refine_quiet_spans(am, FS, (before, after), **kw)
+    assert abs(c1 / FS - t0s[0]) > 0.03 or abs(c0 / FS - (t0s[-1] + T)) > 0.03

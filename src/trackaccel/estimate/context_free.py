@@ -297,11 +297,11 @@ def _quietest_pieces_noise(x: np.ndarray, fs: float) -> NoiseEstimate | None:
         return None
 
 
-def _width(r: _Route) -> float:
-    """hi / lo of a route's interval; infinite when it reaches 0, 0 when none was propagated."""
+def _abs_width(r: _Route) -> float:
+    """hi - lo of a route's interval [mm]; 0 when none was propagated."""
     if r.interval is None:
         return 0.0
-    return r.ratio if r.ratio is not None else math.inf
+    return r.interval[1] - r.interval[0]
 
 
 def _meaningful(r: _Route) -> bool:
@@ -415,7 +415,8 @@ def estimate_context_free(
             assert qs.before is not None and qs.after is not None  # qs.both
             spans: tuple[tuple[int, int], tuple[int, int]] = (qs.before, qs.after)
             if refine and quiet_spans is None:
-                spans = refine_quiet_spans(x, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree)
+                spans = refine_quiet_spans(x, fs, spans, sensor_highpass=sensor_highpass, hum_hz=hum_hz, degree=degree,
+                                           rests=qs.rests if use_rests else ())
             rests = [r for r in qs.rests if spans[0][1] < r[0] and r[1] < spans[1][0]] if use_rests else []
             routes.append(_quiet_route(x, fs, [spans[0], *rests, spans[1]], sensor_highpass, hum_hz, degree,
                                        keep_stages))
@@ -449,11 +450,14 @@ def estimate_context_free(
         _unpark(r)
         _park_others(routes, r)  # a long record's other candidates are not kept beside the surrogates
         _propagate(r, surrogates, count)
-    # in pieces or whole: the narrower 95 % interval wins (an interval reaching 0 is the widest;
-    # a tie, or no interval at all, keeps the pieces). Pieces between short rests can be less
-    # well determined than one long integration (a degree-7 baseline on 50-100 ms of rest), so
-    # which is better is read off the record's own noise, like the rest of the route.
-    qb = min(qbs, key=_width, default=None)
+    # in pieces or whole: the narrower 95 % interval wins (a tie, or no interval at all, keeps the
+    # pieces). Pieces between short rests can be less well determined than one long integration
+    # (a degree-7 baseline on 50-100 ms of rest), so which is better is read off the record's own
+    # noise, like the rest of the route. Both bound the same true peak, so they are compared by
+    # their width in mm (hi - lo), not by hi / lo: a whole integration over a 7 s train whose
+    # noise (a floor of 115 mm) made its peak 756 mm had hi / lo 1.25 against the pieces' 2.2
+    # (peak 4.1 mm, truth 3.6 mm) and won by the ratio (docs/accuracy.md, "A long record").
+    qb = min(qbs, key=_abs_width, default=None)
     for r in routes:
         if r.name == QUIET_BASELINE:
             continue

@@ -419,7 +419,7 @@ def quiet_baseline_integrate(
 
 
 def refine_quiet_spans(acc: np.ndarray, fs: float, spans: tuple[Span, Span], *, rest_fraction: float = 5e-3,
-                       k: float = 4.0, pad_s: float = 0.02, **plan_kw: Any) -> tuple[Span, Span]:
+                       k: float = 4.0, pad_s: float = 0.02, rests=(), **plan_kw: Any) -> tuple[Span, Span]:
     """Tighten the quiet stretches to where the integrated displacement itself moves.
 
     The envelope detector of :mod:`trackaccel.signal.noise` is conservative: its band-pass rings
@@ -429,20 +429,55 @@ def refine_quiet_spans(acc: np.ndarray, fs: float, spans: tuple[Span, Span], *, 
     and more than ``k`` times its RMS over the quiet stretches. The stretches are moved up to
     ``pad_s`` from there, never outwards (the gap only shrinks, so nothing the detector called
     moving is called quiet unless the displacement shows it at rest).
+
+    ``rests``: the rests found inside the pass (:attr:`trackaccel.signal.noise.QuietSpans.rests`,
+    in order, between the two stretches). When the whole integration's largest displacement is
+    more than twice that of the integration in pieces between them (its noise, not the pass),
+    each outer stretch is refined on its own piece alone, integrated between it and its nearest rest as the route integrates it (the stretch
+    before on the piece up to the first rest, the stretch after on the piece from the last one),
+    with that piece's own peak and noise, and never beyond that rest. Over a whole train (several
+    seconds) one integration gathers a noise of the order of the peak itself (and a piece between
+    short rests may, too), so a threshold on the whole displacement's largest value found the
+    train "at rest" almost anywhere: on a 9 s train at ``quiet-tape`` in a 60 s record the stretch
+    after it moved 0.85 s in, onto the last bogies, and in a 30 s record 5.8 s in, leaving 1.8 s
+    of the train to integrate (peak 90 mm against 3.6 mm; docs/accuracy.md, "A long record").
     """
-    plan = QuietBaselinePlan(np.asarray(acc).size, fs, spans, **plan_kw)
+    n = np.asarray(acc).size
+    (b0, b1), (a0, a1) = _check_spans(n, spans)
+    inner = [(int(r[0]), int(r[1])) for r in rests if b1 < int(r[0]) < int(r[1]) < a0]
+    whole = _refine_pair(acc, fs, (b0, b1), (a0, a1), rest_fraction, k, pad_s, True, True, plan_kw, keep_peak=True)
+    if not inner:
+        return whole[:2]
+    # the whole integration is read unless its largest displacement is not the pass's but its
+    # noise's: more than twice the largest of the integration in pieces (two bogies with a rest
+    # between them: about equal, and the whole pass is read as before)
+    pieces = PiecewiseQuietBaselinePlan(n, fs, [(b0, b1), *inner, (a0, a1)], **plan_kw).apply(acc)[0]
+    if whole[2] <= 2.0 * float(np.max(np.abs(pieces[b1:a0]))):
+        return whole[:2]
+    del pieces
+    (nb0, nb1), _ = _refine_pair(acc, fs, (b0, b1), inner[0], rest_fraction, k, pad_s, True, False, plan_kw)
+    _, (na0, na1) = _refine_pair(acc, fs, inner[-1], (a0, a1), rest_fraction, k, pad_s, False, True, plan_kw)
+    return (nb0, nb1), (na0, na1)
+
+
+def _refine_pair(acc, fs, left: Span, right: Span, rest_fraction: float, k: float, pad_s: float,
+                 do_left: bool, do_right: bool, plan_kw: dict[str, Any], keep_peak: bool = False):
+    """:func:`refine_quiet_spans` of the stretch ``left`` (``do_left``) and/or ``right``
+    (``do_right``) of one integration between them; the other is returned unchanged. With
+    ``keep_peak`` also the integration's largest displacement over the pass [m] (a third item)."""
+    plan = QuietBaselinePlan(np.asarray(acc).size, fs, (left, right), **plan_kw)
     d, info = plan.apply(acc)
     (b0, b1), (a0, a1) = plan.spans
     seg = np.abs(d[b1:a0])
-    if seg.size == 0:
-        return plan.spans
-    thr = max(rest_fraction * float(seg.max()), k * info["quiet_rms_m"])
-    moving = np.flatnonzero(seg > thr)
-    if moving.size == 0:
-        return plan.spans
-    pad = int(round(pad_s * fs))
-    nb1 = max(b1, b1 + int(moving[0]) - pad)
-    na0 = min(a0, b1 + int(moving[-1]) + pad)
-    if na0 <= nb1:
-        return plan.spans
-    return (b0, nb1), (na0, a1)
+    peak = float(seg.max()) if seg.size else 0.0
+    out: tuple[Span, Span] = plan.spans
+    if seg.size:
+        thr = max(rest_fraction * peak, k * info["quiet_rms_m"])
+        moving = np.flatnonzero(seg > thr)
+        if moving.size:
+            pad = int(round(pad_s * fs))
+            nb1 = max(b1, b1 + int(moving[0]) - pad) if do_left else b1
+            na0 = min(a0, b1 + int(moving[-1]) + pad) if do_right else a0
+            if na0 > nb1:
+                out = ((b0, nb1), (na0, a1))
+    return (*out, peak) if keep_peak else out
