@@ -6,8 +6,6 @@ in a 1.25 s record at 32 kHz through :func:`trackaccel.synth.chain.measure` at f
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -209,8 +207,6 @@ def test_the_quiet_baseline_is_kept_until_the_noise_rivals_the_peak():
 
 
 def test_close_bogies_at_speed_stay_on_the_quiet_baseline():
-    from trackaccel.synth.cases import make_pass_case
-
     # the record that fell back (issue 10): site 1, a GM (bogies 10 m apart) at 120 km/h through
     # the quiet tape, seed 2, model truth. The sleeper never comes to rest between the bogies
     # (its uplift lobes fill the 0.2 s gap), so the pass is one integration of ~0.6 s; the
@@ -222,6 +218,7 @@ def test_close_bogies_at_speed_stay_on_the_quiet_baseline():
     # near the peak), against -67 % before; the
     # interval must cover the truth and span less than MEANINGLESS_RATIO.
     import trackaccel.estimate.context_free as cf
+    from trackaccel.synth.cases import make_pass_case
 
     c = make_pass_case(1, "gm", 120.0, 2, noise="quiet-tape", case_set="in-model")
     e = estimate_context_free(c.acc, FS, factor=c.factor, sensor_highpass=(c.chain.rolloff_hz, c.chain.rolloff_order))
