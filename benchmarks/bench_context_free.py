@@ -70,7 +70,7 @@ def single_pass(site: int, vehicle: str, speed_kmh: float, seed: int, chain: Cha
     acc = -np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
     lead = int(FS)
     out = measure(np.r_[np.zeros(lead), acc], chain,
-                  np.random.SeedSequence([int(seed), int(site), int(speed_kmh), len(vehicle)]))
+                  np.random.SeedSequence([int(seed), int(site), int(speed_kmh), list(VEHICLES).index(vehicle)]))
     v = out.volts[lead:]
     acc_m = (v - np.median(v[: int(0.1 * FS)])) * chain.true_factor
     return acc_m, disp, float(-disp.min() * 1e3)
