@@ -14,10 +14,8 @@ import re
 
 import click
 
-from trackaccel.catalog import load_catalog, resolve_catalog_path
 from trackaccel.cli._common import emit, json_option
 from trackaccel.errors import ParameterError, TrackaccelError
-from trackaccel.estimate.catalog_context import catalog_context
 from trackaccel.estimate.context import RecordContext, user_context
 from trackaccel.estimate.methods import resolve_params
 from trackaccel.estimate.process import process_record
@@ -82,6 +80,11 @@ def run_context(rec, run: int | None = None, catalog: str | None = None, *,
     run = rec.meta.run if run is None else int(run)
     if run is None and catalog is None:
         return None, "the record names no run"
+    # imported here (docs/architecture.md, "Imports"): the catalog loads polars (~46 MB resident),
+    # and a record that names no run, processed without --catalog, never reads it
+    from trackaccel.catalog import load_catalog, resolve_catalog_path
+    from trackaccel.estimate.catalog_context import catalog_context
+
     if catalog is not None:
         cat = load_catalog(catalog)  # missing or corrupt: the error goes to the user
     else:
@@ -226,6 +229,8 @@ def process(file, factor, calibration_path, window, highpass_hz, taper, pad, met
         named_run = run is not None
         base, note = run_context(rec, run, catalog_dir, required=named_run)
     elif catalog_dir is not None:  # asked for: it must load even when no fit uses it
+        from trackaccel.catalog import load_catalog  # only with --catalog (see run_context)
+
         load_catalog(catalog_dir)
     try:
         ctx = user_context(vehicles=vehicles, axle_load_t=axle_loads, axle_spacing_m=axle_spacings,

@@ -51,7 +51,6 @@ from trackaccel.model.params import (
     VehicleParams,
     vehicle_preset,
 )
-from trackaccel.model.simulate import simulate
 
 log = logging.getLogger("trackaccel")
 
@@ -248,6 +247,11 @@ def _model_response(spec: BogieSpec, speed_kmh: float, site: int | None, kb: flo
     track = dataclasses.replace(base, kb=kb) if zeta_b is None else dataclasses.replace(base, kb=kb, zeta_b=zeta_b)
     defect = site_defect(site) if defect is None else defect
     params = ModelParams(track=track, vehicle=veh, run=RunParams(speed_kmh=speed_kmh), defect=defect)
+    # the simulation is imported where it runs (docs/architecture.md, "Imports"): it loads numba
+    # (~115 MB resident), and a record processed without context (the context-free route), the
+    # beam source and every caller of BogieSpec / vehicle_of never run it
+    from trackaccel.model.simulate import simulate
+
     # a template needs the response in the fit's band (2-30 Hz), not the contact's kHz: the
     # implicit scheme at a coarse step is 5-10x faster and within 1 % there (docs/accuracy.md)
     res = simulate(params, energy=False) if dt is None else simulate(params, energy=False, scheme="newmark", dt=dt)

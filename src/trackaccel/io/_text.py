@@ -196,9 +196,13 @@ def _fast_block(buf: np.ndarray, ncols: int) -> tuple[np.ndarray, np.ndarray] | 
     chars = buf[tok]
     arr = pa.Array.from_buffers(pa.string(), starts.size, [None, pa.py_buffer(offsets), pa.py_buffer(chars)])
     try:
-        vals = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False)
+        got = pc.cast(arr, pa.float64())
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         return None
+    if got.null_count:  # (no token is null; kept for safety: the exact path decides)
+        return None
+    # the values read straight from the Arrow buffer: ``to_numpy`` imports pandas (~41 MB resident)
+    vals = np.frombuffer(got.buffers()[1], dtype=np.float64, count=len(got), offset=8 * got.offset)
     return vals.reshape(-1, ncols), np.flatnonzero(data)
 
 
@@ -293,7 +297,7 @@ def parse_columns(
                     r, c = np.argwhere(bad)[0]
                     nonfinite = (line0 + int(idx[r]) + 1, int(c), float(vals[r, c]))
             for k, c in enumerate(keep):
-                parts[k].append(np.ascontiguousarray(vals[:, c]))
+                parts[k].append(vals[:, c].copy())  # its own writable buffer (vals may be Arrow's)
             rows.add(idx + line0)
         line0 += nl
         blk = nxt
