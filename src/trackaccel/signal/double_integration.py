@@ -43,11 +43,14 @@ Window = tuple[int, int] | None
 #: Frequency bins scaled per block by :func:`scale_spectrum` (16 MB of complex128).
 SPECTRUM_BLOCK = 1 << 20
 
-#: From this FFT length on (2^22 points: a 2-minute record at 32 kHz), and without stages, the
-#: integration runs in the padded array's own buffer (:func:`~trackaccel.signal.fft_inplace.filter_real_inplace`):
-#: numpy's rfft/irfft would hold ~4 transform lengths at once (1.1 GB at 2^25). Below it numpy's
-#: route is kept, so short records give the same bits as before.
-LEAN_MIN_NFFT = 1 << 22
+#: From this FFT length on (2^21 points: a record of 33 s or more at 32 kHz), and without stages,
+#: the integration runs in the padded array's own buffer (:func:`~trackaccel.signal.fft_inplace.filter_real_inplace`):
+#: numpy's rfft/irfft would hold ~4 transform lengths at once (1.1 GB at 2^25; ~67 MB, twice a 60
+#: s record's text file, at 2^21). Below it numpy's route is kept: the lean route is slower on short
+#: records (CPU, 2026-12-24: 2.1x at 2^16 points, 1.5x at 2^19, 1.1x at 2^21) and the bits of
+#: every committed record, test record and thesis section stay as they were (all under 2^20).
+#: Was 2^22 (two minutes) until 2026-12-24.
+LEAN_MIN_NFFT = 1 << 21
 
 
 def spectrum_factor(k: np.ndarray, nfft: int, fs: float, dc_bins: int, highpass_hz: float = 0.0,

@@ -497,12 +497,15 @@ def _surrogate_amplitudes(est: NoiseEstimate, n: int, fs: float, flat_below_hz: 
     return amp
 
 
-#: From this many samples on (a 2-minute record at 32 kHz), when the record's half-length factors
-#: (:func:`~trackaccel.signal.fft_inplace.factor_shape`), a surrogate is drawn and transformed in
-#: its own buffer (:func:`~trackaccel.signal.fft_inplace.irfft_inplace`): numpy's ``irfft`` holds
-#: the spectrum, the output and about two record lengths of scratch (0.6 GB for a 10-minute
-#: record). Below it numpy's, so short records keep their bits.
-LEAN_MIN_SAMPLES = 1 << 22
+#: From this many samples on (2^20: a record of 33 s or more at 32 kHz), when the record's
+#: half-length factors (:func:`~trackaccel.signal.fft_inplace.factor_shape`), a surrogate is drawn
+#: and transformed in its own buffer (:func:`~trackaccel.signal.fft_inplace.irfft_inplace`), and the
+#: detector's masked mean squares are summed in blocks: numpy's ``irfft`` holds the spectrum, the
+#: output and about two record lengths of scratch (0.6 GB for a 10-minute record). Below it
+#: numpy's, so short records keep their bits and their speed (the in-place transform is slower
+#: there: CPU per surrogate 3.4x at 40 000 samples, 2.1x at 320 000, 1.4x at 1.92 M; 2026-12-24).
+#: Was 2^22 (two minutes) until 2026-12-24.
+LEAN_MIN_SAMPLES = 1 << 20
 
 
 def _skip_normals(rng: np.random.Generator, count: int, chunk: int = 1 << 20) -> None:
