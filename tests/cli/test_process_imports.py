@@ -1,7 +1,7 @@
 """``trackaccel process`` of a record without context does not load the libraries only the other
 routes need (docs/architecture.md, "Imports"; docs/reliability.md, "Memory, measured"): numba (the
 model's simulation, ~115 MB resident), polars (the catalog, ~46 MB) and pandas (~41 MB, which
-pyarrow's ``to_numpy`` imports)."""
+pyarrow's ``to_numpy`` and ``parquet.read_table`` import), from a text record or a Parquet store."""
 
 from __future__ import annotations
 
@@ -10,6 +10,9 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
+
+from trackaccel.io import read, write_parquet
 
 HEAVY = ("numba", "polars", "pandas")
 
@@ -27,7 +30,8 @@ def test_importing_the_process_command_loads_none_of_them():
     assert _loaded("import trackaccel.catalog, trackaccel.model.simulate, pandas") == dict.fromkeys(HEAVY, True)
 
 
-def test_processing_a_text_record_without_context_loads_none_of_them(tmp_path):
+@pytest.mark.parametrize("store", [False, True], ids=["text", "parquet"])
+def test_processing_a_record_without_context_loads_none_of_them(tmp_path, store):
     rng = np.random.default_rng(5)
     fs, n = 32000.0, 40000
     t = np.arange(n) / fs
@@ -37,6 +41,9 @@ def test_processing_a_text_record_without_context_loads_none_of_them(tmp_path):
     with open(rec, "w") as fh:
         fh.write("time volts\n")
         fh.writelines(f"{a:.5f} {b:.6g}\n" for a, b in zip(t.tolist(), v.tolist(), strict=True))
+    if store:  # the Parquet store ingest writes (pyarrow's read_table and to_numpy import pandas)
+        write_parquet(read(rec), tmp_path / "tone.parquet")
+        rec = tmp_path / "tone.parquet"
     code = ("import sys; from trackaccel.cli import main; sys.argv = ['trackaccel', 'process', "
             f"{str(rec)!r}, '--factor', '1925', '--json']\n"
             "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code")

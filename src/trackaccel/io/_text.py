@@ -32,8 +32,9 @@ import pyarrow.compute as pc
 from trackaccel.errors import InputError
 from trackaccel.io._common import _is_float, is_data_line, split_fields
 
-#: Bytes per block (whole lines): the transient memory of a parse is a small multiple of this.
-BLOCK_BYTES = 4 << 20
+#: Bytes per block (whole lines): the transient memory of a parse is a small multiple of this
+#: (4 MB until 2026-12-24: 21 MB more at the peak of a 60 s record's parse, no faster).
+BLOCK_BYTES = 1 << 20
 #: Bytes of the start of a file checked for NUL (binary content).
 BINARY_SNIFF = 4096
 
@@ -266,7 +267,12 @@ def parse_columns(
         error anywhere is reported before a NaN (as a whole-file parse would).
     """
     keep = list(range(ncols)) if keep is None else list(keep)
-    parts: list[list[np.ndarray]] = [[] for _ in keep]  # per kept column, one piece per block
+    # the kept columns are filled in place: each is allocated once for the rows the file's size
+    # suggests, grown (``realloc``: a large array is remapped, not copied) when that was too few
+    # and shrunk to the rows found at the end; no pieces, no concatenation (a 60 s record: 46 MB
+    # less at the peak of its parse)
+    cols: list[np.ndarray] = []
+    filled = 0
     rows = LineMap()
     nonfinite: tuple[int, int, float] | None = None
     line0 = 0  # 0-based file line of the block's first line
@@ -296,8 +302,17 @@ def parse_columns(
                 if bad.any():
                     r, c = np.argwhere(bad)[0]
                     nonfinite = (line0 + int(idx[r]) + 1, int(c), float(vals[r, c]))
-            for k, c in enumerate(keep):
-                parts[k].append(vals[:, c].copy())  # its own writable buffer (vals may be Arrow's)
+            k_rows = vals.shape[0]
+            if not cols:  # rows expected: the file's size over this block's bytes per data row
+                cap = int(1.02 * _file_size(path) * k_rows / max(1, len(blk))) + 1024
+                cols = [np.empty(max(cap, k_rows)) for _ in keep]
+            elif filled + k_rows > cols[0].size:
+                cap = max(filled + k_rows, int(1.25 * cols[0].size))
+                for col in cols:
+                    col.resize(cap, refcheck=False)  # no view of it exists (written by slices only)
+            for col, c in zip(cols, keep, strict=True):
+                col[filled : filled + k_rows] = vals[:, c]
+            filled += k_rows
             rows.add(idx + line0)
         line0 += nl
         blk = nxt
@@ -306,8 +321,13 @@ def parse_columns(
     if nonfinite is not None:
         line, c, v = nonfinite
         raise InputError(path, f"value {v} (NaN or infinite) in column {c + 1}", line=line)
-    columns = []
-    for pieces in parts:  # one column at a time: the peak is the pieces plus one column
-        columns.append(np.concatenate(pieces) if len(pieces) > 1 else pieces[0])
-        pieces.clear()
-    return columns, rows
+    for col in cols:
+        col.resize(filled, refcheck=False)  # shrunk in place
+    return cols, rows
+
+
+def _file_size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:  # (read a moment ago: the estimate only sizes the first allocation)
+        return 0

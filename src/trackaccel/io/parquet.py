@@ -69,6 +69,22 @@ def write_parquet(record: Record, path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def _float64_samples(col: pa.ChunkedArray) -> np.ndarray:
+    """The samples column (no nulls: checked) as a new float64 array. A float64 column (what
+    :func:`write_parquet` writes) is read from its buffers: ``to_numpy`` imports pandas (~41 MB
+    resident), which ``process`` of a store needs nowhere else. Any other type goes through
+    ``to_numpy`` as before."""
+    if col.type != pa.float64():
+        return np.asarray(col.to_numpy(), dtype=np.float64)
+    out = np.empty(len(col))
+    at = 0
+    for chunk in col.chunks:
+        k = len(chunk)
+        out[at : at + k] = np.frombuffer(chunk.buffers()[1], dtype=np.float64, count=k, offset=8 * chunk.offset)
+        at += k
+    return out
+
+
 @reader_boundary
 def read_parquet(path: str | os.PathLike[str], fs: float | None = None) -> Record:
     """Read a record from the canonical Parquet store.
@@ -91,7 +107,10 @@ def read_parquet(path: str | os.PathLike[str], fs: float | None = None) -> Recor
     """
     p = check_file(path)
     try:
-        table = pq.read_table(p)
+        # one file, read without the dataset API (``read_table`` imports pyarrow.dataset, which
+        # imports pandas: ~41 MB resident for nothing; docs/architecture.md, "Imports")
+        with pq.ParquetFile(p) as pf:
+            table = pf.read()
     except (pa.ArrowException, OSError, ValueError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(p, f"not a readable Parquet file (truncated or corrupt?): {msg}") from None
@@ -128,7 +147,7 @@ def read_parquet(path: str | os.PathLike[str], fs: float | None = None) -> Recor
     if col.null_count:
         raise InputError(p, f"{col.null_count} missing values", field="samples")
     try:
-        samples = np.asarray(col.to_numpy(), dtype=np.float64)
+        samples = _float64_samples(col)
     except (pa.ArrowException, TypeError, ValueError) as exc:
         raise InputError(p, f"samples are not numbers: {exc}", field="samples") from None
     # lean: drop the Arrow table now and hand its memory back before processing starts
