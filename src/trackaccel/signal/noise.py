@@ -542,6 +542,10 @@ def iter_noise_surrogates(est: NoiseEstimate, n: int, fs: float, count: int, see
             g *= _surrogate_amplitudes(est, n, fs, flat_below_hz, a, b)
             return g
 
+        # the pages the work before left in the C heap (the detector's and the route's blocks: a
+        # 60 s record's arrays are below glibc's mmap threshold and live there) go back first,
+        # not to sit under every surrogate's transform
+        release_freed_heap()
         for _ in range(int(count)):
             yield irfft_inplace(np.empty(n), spectrum)
         return
