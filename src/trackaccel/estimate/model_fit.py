@@ -84,16 +84,42 @@ MAX_GRID_EXTENSIONS = 2
 KB_LIMITS = (5e6, 200e6)
 #: Points of the fine stiffness grid between the best coarse point's neighbours.
 FINE_KB_STEPS = 13
+#: Templates between stiffness grid points from the grid points' filtered templates (True) or
+#: filtered again (False: the former route; the two agree to rounding, see ``components_at``).
+COMBINE_FILTERED = True
 
 
 @functools.lru_cache(maxsize=16)
-def _bandpass_sos(fs: float, lo: float, hi: float) -> np.ndarray:
-    return sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+def _bandpass_design(fs: float, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The band-pass's sections, their steady-state initial conditions (``sosfilt_zi``) and the
+    odd extension's length ``sosfiltfilt`` uses by default (scipy's ``3 * ntaps``). Private and
+    never written to (scipy's filter wants writable buffers, so they are not flagged read-only)."""
+    sos = sps.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    return sos, sps.sosfilt_zi(sos), 3 * ntaps
 
 
 def _bandpass(x: np.ndarray, fs: float, lo: float, hi: float) -> np.ndarray:
-    # a copy of the cached design: scipy's filter wants a writable buffer
-    return sps.sosfiltfilt(_bandpass_sos(float(fs), float(lo), float(hi)).copy(), x)
+    """``scipy.signal.sosfiltfilt`` of the order-2 Butterworth band-pass (odd extension of the
+    default length), bit for bit, with less work: the design and its initial conditions are made
+    once per band, and when the extended signal starts with zeros (a template padded for the
+    filters, ``components`` below: 70-80 % of its samples are padding) the forward pass starts
+    at its first nonzero sample: from a zero state, zeros in give exact zeros out and leave the
+    state zero (tests/estimate/test_model_fit_filters.py)."""
+    sos, zi, edge = _bandpass_design(float(fs), float(lo), float(hi))
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size <= edge:
+        return sps.sosfiltfilt(sos, x)  # scipy's own route (and its error for a short signal)
+    # scipy's odd extension (signal._arraytools.odd_ext), written out for one axis
+    ext = np.concatenate((2 * x[:1] - x[edge:0:-1], x, 2 * x[-1:] - x[-2:-(edge + 2):-1]))
+    k0 = int(np.argmax(ext != 0))  # the first nonzero sample (0 when there is none)
+    if k0 > 0:  # ext[0] == 0: scipy's initial state zi * ext[0] is zero
+        y = np.zeros(ext.size)
+        y[k0:] = sps.sosfilt(sos, ext[k0:])
+    else:
+        y = sps.sosfilt(sos, ext, zi=zi * ext[:1])[0]
+    y = sps.sosfilt(sos, y[::-1], zi=zi * y[-1:])[0]
+    return y[::-1][edge:-edge]
 
 
 def as_specs(bogies: Sequence[Any]) -> list[BogieSpec]:
@@ -305,31 +331,88 @@ def model_fit_displacement(
         """(bogie, kind, band-passed decimated acc, its first index rel. to the centre [decimated],
         displacement, its first index [samples], rolled-off acc, its first index [samples],
         band-passed acc at the full rate) of every part of every bogie."""
+        return _per_bogie(filtered(tmpl_by_spec))
+
+    def _per_bogie(done: dict[BogieSpec, list[tuple]]) -> list[tuple]:
+        return [(bi, *p) for bi, s in enumerate(specs) for p in done[s]]
+
+    def filtered(tmpl_by_spec: dict[BogieSpec, list[_Template]]) -> dict[BogieSpec, list[tuple]]:
+        """Each distinct bogie's parts rolled off and band-passed (the tuples of ``components``
+        without the bogie index)."""
         done: dict[BogieSpec, list[tuple]] = {}
         for s, tl in tmpl_by_spec.items():
             parts = []
             for t in tl:
                 pad = int(TEMPLATE_PAD_S * fs)  # room for the roll-off and the band-pass to act
-                a_t = np.r_[np.zeros(pad), t.acc, np.zeros(pad)]
-                if hp is not None:
-                    a_t = sps.sosfilt(hp, a_t)
+                a_t = np.zeros(2 * pad + t.acc.size)
+                a_t[pad:pad + t.acc.size] = t.acc
+                if hp is not None:  # from a zero state the leading zeros filter to zeros: skipped
+                    a_t[pad:] = sps.sosfilt(hp, a_t[pad:])
                 i_r0 = t.i0 - pad
                 ph = (-i_r0) % dec  # the decimated template of a centre on the section's decimated grid
                 bp = _bandpass(a_t, fs, lo, hi)
                 parts.append((t.kind, bp[ph::dec], (i_r0 + ph) // dec, t.disp, t.i0, a_t, i_r0, bp))
             done[s] = parts
-        return [(bi, *p) for bi, s in enumerate(specs) for p in done[s]]
+        return done
+
+    def lagrange(kb: float) -> tuple[tuple[float, ...], list[float]]:
+        """The three grid points around the nearest one to ``kb`` and their Lagrange weights in
+        log kb (linear interpolation between two grid points a factor 1.65 apart biased the fitted
+        kb by about +2 % and the peak by about -0.6 % on noise-free records of the fit's own
+        model)."""
+        x = np.log(kb_grid)
+        i = min(max(int(np.argmin(np.abs(x - math.log(kb)))), 1), len(kb_grid) - 2)
+        xs, u = x[i - 1:i + 2], math.log(kb)
+        return kb_grid[i - 1:i + 2], [float(np.prod([(u - xs[b]) / (xs[a] - xs[b]) for b in range(3) if b != a]))
+                                      for a in range(3)]
+
+    # The filtered templates of the grid points at one time scale (``grid_sigma``), kept so that a
+    # stiffness between grid points combines them (:func:`components_at`) instead of filtering
+    # the combined templates again: the mix in log kb, the time scale, the speed correction, the
+    # roll-off and the band-pass are all linear, so the two orders agree to rounding, and the
+    # fine stiffness grid with the peak's sensitivity (15 of a run record's ~33 filterings) costs
+    # additions only. The fitted stiffness, a parabola's vertex through residuals that differ in
+    # their last bits, moves by about 1e-10 of itself: the batch's peaks by at most 2.5e-10 of
+    # themselves on the committed run records (docs/batch.md "Speed").
+    grid_filtered: dict[float, dict[BogieSpec, list[tuple]]] = {}
+    grid_sigma: list[float | None] = [None]
+
+    def grid_components(kb: float, sigma: float) -> list[tuple]:
+        """``components(templates_at(kb, sigma))`` of a grid point, kept for :func:`components_at`."""
+        if grid_sigma[0] != sigma:
+            grid_filtered.clear()
+            grid_sigma[0] = sigma
+        grid_filtered[kb] = filtered(templates_at(kb, sigma))
+        return _per_bogie(grid_filtered[kb])
+
+    def components_at(kb: float, sigma: float) -> list[tuple]:
+        """``components(templates_at(kb, sigma))``, from the kept grid points when it can be."""
+        if not COMBINE_FILTERED or kb in raw or len(kb_grid) < 3 or sigma != grid_sigma[0]:
+            return components(templates_at(kb, sigma))
+        near, w3 = lagrange(kb)
+        if any(k not in grid_filtered for k in near):
+            return components(templates_at(kb, sigma))
+        got = [grid_filtered[k] for k in near]
+        done: dict[BogieSpec, list[tuple]] = {}
+        for sp in uniq:
+            rows = [g[sp] for g in got]
+            if len({len(r) for r in rows}) != 1:
+                return components(templates_at(kb, sigma))
+            parts = []
+            for ps in zip(*rows, strict=True):
+                k0, _, j0, d0, i0, a0, r0, b0 = ps[0]
+                if any((q[0], q[2], q[4], q[6], q[3].size, q[5].size) != (k0, j0, i0, r0, d0.size, a0.size)
+                       for q in ps[1:]):  # the grid points' templates do not share a time axis
+                    return components(templates_at(kb, sigma))
+                bp = w3[0] * ps[0][7] + w3[1] * ps[1][7] + w3[2] * ps[2][7]
+                parts.append((k0, bp[(-r0) % dec::dec], j0, w3[0] * d0 + w3[1] * ps[1][3] + w3[2] * ps[2][3], i0,
+                              w3[0] * a0 + w3[1] * ps[1][5] + w3[2] * ps[2][5], r0, bp))
+            done[sp] = parts
+        return _per_bogie(done)
 
     def templates_at(kb: float, sigma: float) -> dict[BogieSpec, list[_Template]]:
         if kb not in raw and len(kb_grid) >= 3:
-            # Lagrange weights of the three grid points around the nearest one (linear
-            # interpolation between two grid points a factor 1.65 apart biased the fitted kb by
-            # about +2 % and the peak by about -0.6 % on noise-free records of the fit's own model)
-            x = np.log(kb_grid)
-            i = min(max(int(np.argmin(np.abs(x - math.log(kb)))), 1), len(kb_grid) - 2)
-            near = kb_grid[i - 1:i + 2]
-            xs, u = x[i - 1:i + 2], math.log(kb)
-            w3 = [float(np.prod([(u - xs[b]) / (xs[a] - xs[b]) for b in range(3) if b != a])) for a in range(3)]
+            near, w3 = lagrange(kb)
         if kb in raw:
             base = raw[kb]
         elif len(kb_grid) < 3:  # between two grid points: interpolated linearly in log kb
@@ -348,11 +431,12 @@ def model_fit_displacement(
 
     correction: dict[str, Any] = {}
 
-    def place(full: np.ndarray, first: float, size: int, step: int = 1) -> np.ndarray:
+    def place(full: np.ndarray, first: float, size: int, step: int = 1, out: np.ndarray | None = None) -> np.ndarray:
         """``full`` (a template at the full rate) with its first sample at full-rate index
         ``first`` (a real number: linear interpolation between its samples), read at every
-        ``step``-th index from 0 on, ``size`` values; zero outside."""
-        out = np.zeros(size)
+        ``step``-th index from 0 on, ``size`` values; zero outside (``out``: a zeroed array of
+        ``size`` to write into)."""
+        out = np.zeros(size) if out is None else out
         j0 = max(0, math.ceil(first / step))
         j1 = min(size, math.floor((first + full.size - 1) / step) + 1)
         if j1 > j0:
@@ -475,12 +559,16 @@ def model_fit_displacement(
         return res, s, ks, A
 
     def disp_of(comps, ks, s) -> np.ndarray:
-        # the columns stacked as rows and transposed (a Fortran-ordered view): column_stack's
-        # strided copy of the record-long columns took ~45 ms a call, 0.2 s of a run record's fit
-        return np.array([place(c[4], ks[c[0]] + c[5], m) for c in comps]).T
+        # the columns written as the rows of one zeroed array and transposed (a Fortran-ordered
+        # view): column_stack's strided copy of the record-long columns took ~45 ms a call, and
+        # stacking a list of rows (np.array) still copied them all once more (~30 ms a call)
+        D = np.zeros((len(comps), m))
+        for j, c in enumerate(comps):
+            place(c[4], ks[c[0]] + c[5], m, out=D[j])
+        return D.T
 
     kb_mid = kb_grid[len(kb_grid) // 2]
-    comps_mid = components(templates_at(kb_mid, 1.0))
+    comps_mid = grid_components(kb_mid, 1.0)
     if t_guess_s:
         if len(t_guess_s) != len(specs):
             raise ParameterError("t_guess_s needs one time per bogie")
@@ -512,7 +600,7 @@ def model_fit_displacement(
         return i, None
 
     # 1) the stiffness at the logged speed, every bogie placed
-    fits = [fit(components(templates_at(k, 1.0)), ks0, k, True) for k in kb_grid]
+    fits = [fit(comps_mid if k == kb_mid else grid_components(k, 1.0), ks0, k, True) for k in kb_grid]
     # a best stiffness at an end of the grid: the grid grows that way (the data against the prior)
     for _ in range(MAX_GRID_EXTENSIONS):
         i = int(np.argmin([f[0] for f in fits]))
@@ -523,7 +611,7 @@ def model_fit_displacement(
         if not KB_LIMITS[0] <= k_new <= KB_LIMITS[1]:
             break
         raw[k_new] = {sp: _raw_templates(sp, k_new, common, split_dynamic) for sp in uniq}
-        f_new = fit(components(templates_at(k_new, 1.0)), ks0, k_new, True)
+        f_new = fit(grid_components(k_new, 1.0), ks0, k_new, True)
         kb_grid = (k_new, *kb_grid) if i == 0 else (*kb_grid, k_new)
         fits = [f_new, *fits] if i == 0 else [*fits, f_new]
     res_kb = np.array([f[0] for f in fits])
@@ -547,14 +635,14 @@ def model_fit_displacement(
             correction.update(sigma=sigma, delta={sp: [_blend([e], [c], 1.0, add=True, sign=-1.0)[0]
                                                        for e, c in zip(exact_t[sp], scaled[sp], strict=True)]
                                                   for sp in uniq})
-        res_kb = np.array([fit(components(templates_at(k, sigma)), ks, k, False)[0] for k in kb_grid])
+        res_kb = np.array([fit(grid_components(k, sigma), ks, k, False)[0] for k in kb_grid])
     # 4) the stiffness on a fine grid between the best grid point's neighbours (templates
     #    interpolated in log kb: the misfit is far from a parabola over the coarse grid)
     i_kb = int(np.argmin(res_kb))
     if len(kb_grid) > 1:
         a_, b_ = max(i_kb - 1, 0), min(i_kb + 1, len(kb_grid) - 1)
         fine = np.exp(np.linspace(math.log(kb_grid[a_]), math.log(kb_grid[b_]), FINE_KB_STEPS))
-        res_fine = np.array([fit(components(templates_at(float(k), sigma)), ks, float(k), False)[0] for k in fine])
+        res_fine = np.array([fit(components_at(float(k), sigma), ks, float(k), False)[0] for k in fine])
         j, xv = best_on_grid(np.log(fine), res_fine)
         kb_fit = float(fine[j] if xv is None else math.exp(xv))
         kb_curve, res_curve = np.log(fine), res_fine
@@ -574,43 +662,116 @@ def model_fit_displacement(
     # ---- the peak's uncertainty from the record's noise (module docstring)
     i_pk = int(np.argmin(disp_sec))
     p_down = -float(disp_sec[i_pk])
-    var = res**2 * md / n_eff
+    var = res**2 * md / n_eff  # white-in-band noise variance per decimated sample (the priors' scale)
     kinds = [c[1] for c in comps]
     G = A.T @ A + np.diag(weights(kinds)) if lam[0] else A.T @ A
     g = -D[i_pk]
-    try:
-        var_p = float(var * g @ np.linalg.solve(G, g))
-    except np.linalg.LinAlgError:
-        var_p = float("nan")
+    r_band = y - A @ s
 
-    def curvature_term(xs, res_arr, peak_at) -> float:
-        """(dp/dx sigma_x)^2 from the misfit J = md res^2 / var around its minimum on a grid."""
+    def profile_at(xs, res_arr, make) -> list[Any] | None:
+        """[i, (x, peak, prediction) at the grid's points either side of the misfit's minimum
+        ``i``], the scales refitted there (the profile), or None. ``make(x)``: (components, kb)."""
         if xs is None or res_arr is None or len(xs) < 3:
+            return None
+        i = min(max(int(np.argmin(res_arr)), 1), len(xs) - 2)
+        out: list[Any] = [i]
+        for x in (float(xs[i - 1]), float(xs[i + 1])):
+            c, kb_x = make(x)
+            _, s_, ks_, A_ = fit(c, ks, kb_x, False)
+            out.append((x, -float(np.min(disp_of(c, ks_, s_) @ s_)), A_ @ s_))
+        return out
+
+    prof_kb = profile_at(kb_curve, res_curve, lambda x: (components_at(math.exp(x), sigma), math.exp(x)))
+    prof_sig = profile_at(sig_grid, res_sig, lambda x: (components(templates_at(kb_fit, x)), kb_fit))
+    # directions the fit has taken out of the residual: the scales' columns, each bogie's time
+    # and the profiles' directions in log kb and speed (the residual's spectrum is depleted along
+    # them: the leverage below)
+    dirs = [A]
+    for b in range(len(specs)):
+        mine = [j for j, c in enumerate(comps) if c[0] == b]
+        kp, km = list(ks), list(ks)
+        kp[b] += dec
+        km[b] -= dec
+        sub = [comps[j] for j in mine]
+        dirs.append(((design(sub, kp) - design(sub, km)) @ s[mine])[:, None])
+    prof_dirs = {}
+    for name, pr in (("kb", prof_kb), ("speed", prof_sig)):
+        if pr is not None:
+            (x0, _, m0), (x1, _, m1) = pr[1], pr[2]
+            prof_dirs[name] = (m1 - m0) / (x1 - x0)
+            dirs.append(prof_dirs[name][:, None])
+    B = np.hstack(dirs)
+    # the noise where the peak's information comes from: the residual weighted by the envelope
+    # of the peak's influence on the record (dp/dy at the fitted stiffness and speed) averaged
+    # over NOISE_WINDOW_S; a record's edges (the band-pass's and the chain's start-up
+    # transients) and stretches far from the bogies do not enter (they held 90 % of the band
+    # residual of in-model records: 86 % of one quiet-tape record's was in its first 0.1 s; with them the
+    # white-noise sigma was 2-3x the actual error)
+    try:
+        Gg = np.linalg.solve(G, g)
+    except np.linalg.LinAlgError:
+        Gg = np.full(G.shape[0], np.nan)
+    u_lin = A @ Gg
+    S_noise: np.ndarray | None = None
+    if np.all(np.isfinite(u_lin)) and np.any(u_lin):
+        k_w = max(1, int(round(NOISE_WINDOW_S * fs / dec)))
+        wt = np.convolve(np.abs(sps.hilbert(u_lin)), np.ones(k_w) / k_w, mode="same")
+        S_noise = _noise_spectrum(r_band, B, fs / dec, NOISE_SMOOTH_HZ, weights=wt / wt.max())
+
+    def var_along(u: np.ndarray, S: np.ndarray) -> float:
+        """Var(u . noise) for a noise of spectrum ``S`` (the sandwich u^T C u)."""
+        nf = 2 * S.size - 2
+        return float(np.sum(np.abs(np.fft.rfft(u, nf)) ** 2 * _rfft_weights(S.size) * S) / nf)
+
+    def curvature_term(xs, res_arr, pr, v, prior_c: float, S) -> float:
+        """(dp/dx sigma_x)^2 from the misfit's curvature around its minimum on a grid, the
+        in-band white noise of ``var`` replaced by the noise along the profile's direction ``v``
+        (``S`` None: kept). ``prior_c``: the prior's part of the curvature of J = md res^2 / var
+        (J ~ c0 (x - x0)^2: -2 log L, sigma_x^2 = 1 / c0)."""
+        if pr is None:
             return 0.0
-        i = int(np.argmin(res_arr))
-        i = min(max(i, 1), len(xs) - 2)
+        i = pr[0]
         J = md * np.asarray(res_arr[i - 1:i + 2]) ** 2 / var
         c = np.polyfit(np.asarray(xs[i - 1:i + 2]), J, 2)
         if c[0] <= 0:
             return 0.0
-        sx = math.sqrt(1.0 / c[0])  # J ~ c0 (x - x0)^2: -2 log L, so sigma_x^2 = 1 / c0
-        p_lo, p_hi = peak_at(float(xs[i - 1])), peak_at(float(xs[i + 1]))
-        dpdx = (p_hi - p_lo) / (float(xs[i + 1]) - float(xs[i - 1]))
-        return (dpdx * sx) ** 2
+        (x0, p0, _), (x1, p1, _) = pr[1], pr[2]
+        dpdx = (p1 - p0) / (x1 - x0)
+        c_new = float(c[0])
+        vv = float(v @ v)
+        if S is not None and vv > 0:
+            rho = var_along(v, S) / (vv * var)  # noise along v / white in-band noise
+            c_new = max(float(c[0]) - prior_c, 0.0) / rho + prior_c if rho > 0 else c_new
+        return dpdx**2 / c_new if c_new > 0 else 0.0
 
-    def peak_at_kb(x: float) -> float:
-        c = components(templates_at(math.exp(x), sigma))
-        _, s_, ks_, _ = fit(c, ks, math.exp(x), False)
-        return -float(np.min(disp_of(c, ks_, s_) @ s_))
+    # the stiffness prior's curvature in J: lam[1] (x / ln f)^2 / var
+    kb_prior_c = lam[1] / (var * math.log(kb_prior[1]) ** 2) if lam[1] and kb_prior[1] > 1 else 0.0
 
-    def peak_at_sigma(g_: float) -> float:
-        c = components(templates_at(kb_fit, g_))
-        _, s_, ks_, _ = fit(c, ks, kb_fit, False)
-        return -float(np.min(disp_of(c, ks_, s_) @ s_))
+    def peak_var(S) -> tuple[float, float, float]:
+        """(linear, stiffness, speed) parts of the peak's variance for a noise of spectrum ``S``
+        (None: white in the band at ``var``)."""
+        v_lin = float(var * g @ Gg) if S is None else var_along(u_lin, S)
+        return (v_lin, curvature_term(kb_curve, res_curve, prof_kb, prof_dirs.get("kb", np.zeros(1)), kb_prior_c, S),
+                curvature_term(sig_grid, res_sig, prof_sig, prof_dirs.get("speed", np.zeros(1)), 0.0, S))
 
-    var_p += curvature_term(kb_curve, res_curve, peak_at_kb)
-    var_p += curvature_term(sig_grid, res_sig, peak_at_sigma)
-    sig_rel = math.sqrt(var_p) / p_down if p_down > 0 and math.isfinite(var_p) else None
+    def rel(v_: float) -> float | None:
+        return math.sqrt(v_) / p_down if p_down > 0 and math.isfinite(v_) and v_ >= 0 else None
+
+    white = peak_var(None)
+    parts = white if S_noise is None else peak_var(S_noise)
+    sig_rel = rel(sum(parts))
+    sigma_parts: dict[str, Any] = {"linear": rel(parts[0]), "kb": rel(parts[1]), "speed": rel(parts[2]),
+                                   "white_in_band": rel(sum(white)),
+                                   "spectrum": "white" if S_noise is None else "local", "failed": None}
+    # a fit no noise excursion explains: a bogie with no or a negative load, or a bogie centred
+    # outside the record (found on an edge transient: +214 % on an fm-tape record). Its sigma
+    # says the peak is not determined (FAILED_FIT_SIGMA), not what the noise would give.
+    if any(float(s[j]) <= 0 for j, c in enumerate(comps) if c[1] == "static"):
+        sigma_parts["failed"] = "a bogie's fitted load is <= 0"
+    elif any(not 0 <= k <= m for k in ks):
+        sigma_parts["failed"] = "a bogie's fitted centre is outside the record"
+    if sigma_parts["failed"] is not None:
+        sig_rel = max(sig_rel or 0.0, FAILED_FIT_SIGMA)
 
     static = [float(s[j]) for j, c in enumerate(comps) if c[1] == "static"]
     info: dict[str, Any] = {
@@ -620,10 +781,67 @@ def model_fit_displacement(
         "speed_kmh": float(speed_kmh) * sigma, "speed_scale": sigma, "n_bogies": len(specs),
         "kb_prior_n_per_m": float(kb_prior[0]), "stiffness_scale": kb_fit / float(kb_prior[0]),
         "peak_sigma_rel": sig_rel, "located": located, "template_dt_s": template_dt,
+        "peak_sigma_parts": sigma_parts,
     }
     if keep_stages:
         info["stages"] = {"band_acceleration": y, "band_fit": A @ s}
     return disp, info
+
+
+#: Width [Hz] of the boxcar over which the residual's periodogram is averaged into the noise
+#: spectrum of the peak's uncertainty (:func:`_noise_spectrum`): wide enough to average several
+#: independent periodogram bins of a 1.25 s record (0.8 Hz apart), narrow against the band
+#: (2-30 Hz) so that a noise that is not white in it (hum leaking past 30 Hz, a rising tape
+#: noise) is seen where the templates are.
+NOISE_SMOOTH_HZ = 4.0
+#: Window [s] over which the envelope of the peak's influence on the record is averaged into
+#: the weights of the noise estimate: several cycles of the band's middle (10 Hz) and short
+#: against a 1.25 s record, so that its edges do not enter (0.1 s and 0.4 s gave the same
+#: sigma within 10 % on in-model records).
+NOISE_WINDOW_S = 0.2
+#: ``peak_sigma_rel`` of a fit that has failed (a bogie's load <= 0 or its centre outside the
+#: record): 100 %, so that the 95 % interval spans a factor of about 50 and says so.
+FAILED_FIT_SIGMA = 1.0
+
+
+def _rfft_weights(nfreq: int) -> np.ndarray:
+    """Weights of an even-length rfft's bins that sum them over the whole circle (DC and Nyquist once)."""
+    w = np.full(nfreq, 2.0)
+    w[0] = w[-1] = 1.0
+    return w
+
+
+def _noise_spectrum(r: np.ndarray, dirs: np.ndarray, fs: float, smooth_hz: float,
+                    weights: np.ndarray | None = None) -> np.ndarray:
+    """The noise's power spectrum [per sample, rfft bins of ``2 len(r)`` rounded up to a power of
+    two] from a least-squares residual ``r``, its depletion along the fitted directions undone.
+
+    A residual is the noise with its projection on the fitted directions (``dirs``' columns)
+    taken out: at rfft bin ``k``, ``E |R_k|^2 = S_k (n - h_k)`` for a noise spectrum ``S`` smooth
+    on the scale of the fitted directions' spectra, with ``h_k = sum_j |Q_jk|^2`` the leverage of
+    bin ``k`` (``Q`` an orthonormal basis of ``dirs``, ``sum_k`` of ``h`` over the circle ``=
+    nfft p``). ``S`` is the ratio of ``|R|^2`` and ``n - h``, each averaged over ``smooth_hz``.
+    Without the correction the spectrum is low exactly where the templates are: the residual is
+    orthogonal to them.
+    """
+    n = r.size
+    nfft = 1 << max(1, int(math.ceil(math.log2(max(2 * n, 2)))))
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    P = np.abs(np.fft.rfft(r * w, nfft)) ** 2
+    d = np.asarray(dirs, dtype=float)
+    nrm = np.linalg.norm(d, axis=0)
+    d = d[:, nrm > 0] / nrm[nrm > 0]
+    h = np.zeros(P.size)
+    if d.shape[1]:
+        U, sv, _ = np.linalg.svd(d, full_matrices=False)
+        Q = U[:, sv > 1e-8 * sv[0]]
+        h = np.sum(np.abs(np.fft.rfft(Q * w[:, None], nfft, axis=0)) ** 2, axis=1)
+    width = max(1, int(round(smooth_hz / (fs / nfft))))
+    ker = np.ones(width)
+    num = np.convolve(P, ker, mode="same")
+    n_in = float(np.sum(w**2))
+    den = np.convolve(np.maximum(n_in - h, 0.0), ker, mode="same")
+    return num / np.maximum(den, 1e-3 * n_in * width)
 
 
 __all__ = ["as_specs", "model_fit_displacement"]
