@@ -204,7 +204,7 @@ Surrogates = Callable[[], Iterator[np.ndarray]]
 
 #: A route's displacement larger than this is not kept while its surrogates run (a long record:
 #: it would sit beside each surrogate's transform); it is made again after them, the same bits.
-REMAKE_BYTES = 64 << 20
+REMAKE_BYTES = 8 << 20  # 2^20 samples, as the lean paths (64 MB until 2026-12-24: docs/reliability.md)
 
 
 def _propagate(route: _Route, surrogates: Surrogates | None, count: int) -> None:
