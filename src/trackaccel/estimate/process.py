@@ -310,8 +310,8 @@ def _model_fit(record, ctx: RecordContext, mname, pname, *, factor, window, pola
                   "a window-alone fit had about twice the whole-run error in the study (MARE 16 %) and no "
                   "interval is claimed; it is only as good as the bogie placement and the model "
                   "(docs/accuracy.md); process the whole run record where there is one")
-    elif interval is not None and ((res.fit or {}).get("peak_sigma_parts") or {}).get("failed"):
-        caveat = (f"the fit failed ({res.fit['peak_sigma_parts']['failed']}): the peak is not determined "
+    elif interval is not None and (failed := ((res.fit or {}).get("peak_sigma_parts") or {}).get("failed")):
+        caveat = (f"the fit failed ({failed}): the peak is not determined "
                   f"(the 95 % interval spans a factor of {interval.width_ratio():.0f}); check the vehicle, "
                   "speed and the record's edges")
     elif interval is not None and interval.width_ratio() > 2.0:
