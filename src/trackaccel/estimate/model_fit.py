@@ -41,9 +41,14 @@ Continuous passing times
 
 Uncertainty
     ``peak_sigma_rel``: the standard deviation of the downward peak from the record's noise
-    through the fit: the scales' least-squares covariance ``var (A^T A + W)^-1`` (``var`` the
-    band residual per independent sample, ``W`` the priors) and the curvature of the misfit in
-    log kb and in the time scale, each propagated by the peak's sensitivity.
+    through the fit: the peak's linear sensitivity to the band samples (``u = dp/dy`` from the
+    scales' normal equations with the priors) against the residual's spectrum where the peak's
+    information comes from (the residual weighted by the envelope of ``u``, so the record's
+    edge transients do not enter; the depletion of the residual along the fitted directions
+    undone), plus the profile's curvature in log kb and in the time scale with the noise along
+    each profile's own direction (``peak_sigma_parts`` holds the parts; white-in-band is kept as
+    ``white_in_band``). A fit with a bogie load <= 0 or a bogie outside the record reports
+    :data:`FAILED_FIT_SIGMA`. docs/accuracy.md "The noise sigma now".
 
 References
 ----------
