@@ -9,7 +9,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 import pytest
+
+from trackaccel.synth.response import BogieSpec, bogie_response
 
 matplotlib.use("Agg")
 
@@ -20,6 +23,25 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def _gm_beam_60kmh():
+    return bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, 32000.0, "beam")
+
+
+@pytest.fixture
+def two_gm_bogies(_gm_beam_60kmh) -> np.ndarray:
+    """Sleeper acceleration [m/s^2] of two GM bogies (beam truth, site 1, 60 km/h) passing at
+    0.7 s and 1.3 s of a 2.2 s record at 32 kHz: a rest of ~0.3 s between them. A fresh array
+    for each test (tests add to it)."""
+    fs = 32000.0
+    r = _gm_beam_60kmh
+    t = np.arange(int(2.2 * fs)) / fs
+    acc = np.zeros(t.size)
+    for tc in (0.7, 1.3):
+        acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+    return acc
 
 
 # The stages of the small pipeline: the signal chain of the example records (4.7-4.9) and the

@@ -233,7 +233,7 @@ def test_close_bogies_at_speed_stay_on_the_quiet_baseline():
     assert after0 - moving[-1] < 0.05 * FS, (after0 - moving[-1]) / FS
 
 
-def test_integrated_both_ways_the_narrower_interval_wins():
+def test_integrated_both_ways_the_narrower_interval_wins(two_gm_bogies):
     import trackaccel.estimate.context_free as cf
 
     # two bogies 0.6 s apart at 60 km/h (a rest between them) through the quiet tape: the route
@@ -242,12 +242,7 @@ def test_integrated_both_ways_the_narrower_interval_wins():
     # interval made to lose (the whole pass's propagated last is replaced by a narrower one):
     # the whole integration is taken. Exact: the rule compares two numbers.
     ch = chain_level("quiet-tape")
-    r = bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, FS, "beam")
-    n = int(2.2 * FS)
-    t = np.arange(n) / FS
-    acc = np.zeros(n)
-    for tc in (0.7, 1.3):
-        acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+    acc = two_gm_bogies
     out = measure(np.r_[np.zeros(int(FS)), acc], ch, np.random.SeedSequence([3, 1]))
     v = out.volts[int(FS):]
     x = (v - np.median(v[:3200])) * ch.true_factor

@@ -179,3 +179,19 @@ def test_a_failed_fit_says_the_peak_is_not_determined():
     assert res.caveat is not None and res.caveat.startswith("the fit failed"), res.caveat
     lo, hi = res.peak_interval_mm
     assert lo <= case.true_peak_mm <= hi and hi / lo > 20
+
+
+def test_model_fit_caveat_names_what_widens_the_interval():
+    """The stored model error alone spans a factor of exp(0.325 + 0.155) = 1.62 (no caveat); a
+    noise half-width of 0.30 (sigma 15 %) widens it past 2 while still below the model error's
+    larger half-width (0.325): the model error is named; sigma 40 % (half-width 0.78): the noise."""
+    from trackaccel.estimate.interval import STUDY_MODEL_ERROR, model_fit_interval
+    from trackaccel.estimate.process import model_fit_caveat
+
+    assert model_fit_caveat(model_fit_interval(0.0, STUDY_MODEL_ERROR)) is None
+    mid = model_fit_interval(0.30 / 1.96, STUDY_MODEL_ERROR)
+    assert mid.width_ratio() > 2.0
+    assert "the model error" in model_fit_caveat(mid)
+    noisy = model_fit_interval(0.40, STUDY_MODEL_ERROR)
+    assert model_fit_caveat(noisy).endswith("the record's noise leaves the peak poorly determined")
+    assert model_fit_caveat(mid, "a bogie's fitted load is <= 0").startswith("the fit failed (a bogie's")

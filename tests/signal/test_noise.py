@@ -198,7 +198,7 @@ def test_flank_margin_times_the_main_rise_not_a_bump_at_the_edge():
     assert abs(_flank_margin(slow, thr, floor, env_max, FS) - want_slow) < 0.1 * want_slow
 
 
-def test_rest_between_bogies_is_found_at_the_rest_level_on_a_quiet_chain():
+def test_rest_between_bogies_is_found_at_the_rest_level_on_a_quiet_chain(two_gm_bogies):
     # a 24-bit chain's threshold (4 noise RMS) lies far below the rest level of the rests inside
     # the pass (2 % of the envelope's peak): the gaps are looked for at that level, not at the
     # threshold. Two GM bogies 0.6 s apart at 60 km/h plus, between them, a 12 Hz ripple at 1.5 %
@@ -207,12 +207,8 @@ def test_rest_between_bogies_is_found_at_the_rest_level_on_a_quiet_chain():
     # 24-bit threshold and the gap was not a rest: the whole-run records of the GM and AQMH
     # vehicles were integrated over 3.6-4.8 s at a floor of ~1 mm.
     ch = chain_preset("digital-24bit")
-    r = bogie_response(BogieSpec("gm", 19.3), 60.0, 1, None, FS, "beam")
-    n = int(2.2 * FS)
-    t = np.arange(n) / FS
-    acc = np.zeros(n)
-    for tc in (0.7, 1.3):
-        acc -= np.interp(t - tc, r.t, r.acc, left=0.0, right=0.0)
+    acc = two_gm_bogies
+    t = np.arange(acc.size) / FS
     _, env = band_envelope(acc, FS, hum_hz=None)
     gap = (t > 0.9) & (t < 1.1)
     acc[gap] += 0.015 * np.sqrt(2) * env.max() * np.sin(2 * np.pi * 12.0 * t[gap]) * np.hanning(gap.sum())

@@ -293,6 +293,25 @@ def _run(record, mname, pname, *, factor, window, polarity, keep_stages, overrid
                               params=_jsonable_params(p), factor=factor, polarity=polarity, keep_stages=keep_stages)
 
 
+def model_fit_caveat(interval: RelativeInterval, failed: str | None = None) -> str | None:
+    """The caveat of a model fit's result: a failed fit (``failed``: the reason) says so; an
+    interval wider than a factor of 2 names what widens it, the record's noise or the model
+    error (the larger of the interval's half-widths, ``interval.parts``); else None."""
+    if failed:
+        return (f"the fit failed ({failed}): the peak is not determined (the 95 % interval spans a "
+                f"factor of {interval.width_ratio():.0f}); check the vehicle, speed and the record's edges")
+    if interval.width_ratio() <= 2.0:
+        return None
+    parts = interval.parts or {}
+    noise_hw = float(parts.get("noise_half_width", math.inf))
+    model_hw = max(float(parts.get("model_error_half_width_lo", 0.0)),
+                   float(parts.get("model_error_half_width_hi", 0.0)))
+    why = ("the record's noise leaves the peak poorly determined" if noise_hw >= model_hw else
+           "the model error (what the fit's model cannot express: a void, a hanging sleeper, a vehicle "
+           "unlike its preset) and the record's noise leave the peak poorly determined")
+    return f"the 95 % interval spans a factor of {interval.width_ratio():.1f}: {why}"
+
+
 def _model_fit(record, ctx: RecordContext, mname, pname, *, factor, window, polarity, keep_stages,
                model_error, note, overrides) -> ProcessResult:
     _check_window(window, record.n)
@@ -310,19 +329,8 @@ def _model_fit(record, ctx: RecordContext, mname, pname, *, factor, window, pola
                   "a window-alone fit had about twice the whole-run error in the study (MARE 16 %) and no "
                   "interval is claimed; it is only as good as the bogie placement and the model "
                   "(docs/accuracy.md); process the whole run record where there is one")
-    elif interval is not None and (failed := ((res.fit or {}).get("peak_sigma_parts") or {}).get("failed")):
-        caveat = (f"the fit failed ({failed}): the peak is not determined "
-                  f"(the 95 % interval spans a factor of {interval.width_ratio():.0f}); check the vehicle, "
-                  "speed and the record's edges")
-    elif interval is not None and interval.width_ratio() > 2.0:
-        parts = interval.parts or {}
-        noise_hw = float(parts.get("noise_half_width", math.inf))
-        model_hw = max(float(parts.get("model_error_half_width_lo", 0.0)),
-                       float(parts.get("model_error_half_width_hi", 0.0)))
-        why = ("the record's noise leaves the peak poorly determined" if noise_hw >= model_hw else
-               "the model error (what the fit's model cannot express: a void, a hanging sleeper, a vehicle "
-               "unlike its preset) and the record's noise leave the peak poorly determined")
-        caveat = f"the 95 % interval spans a factor of {interval.width_ratio():.1f}: {why}"
+    elif interval is not None:
+        caveat = model_fit_caveat(interval, ((res.fit or {}).get("peak_sigma_parts") or {}).get("failed"))
     return ProcessResult(result=res, interval=interval, caveat=caveat, context=ctx, note=note or ctx.source)
 
 
@@ -365,4 +373,4 @@ def _context_free(record, ctx, *, factor, window, polarity, keep_stages, note, o
                                        "interval_width_ratio": est.interval_width_ratio})
 
 
-__all__ = ["FFT_SETTINGS", "ProcessResult", "process_record"]
+__all__ = ["FFT_SETTINGS", "ProcessResult", "model_fit_caveat", "process_record"]
